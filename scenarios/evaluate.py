@@ -673,7 +673,11 @@ def _pool_dispatch(
             while True:
                 while not broken and len(pending) < size and source:
                     spec = source.popleft()
-                    pending[pool.submit(execute_run, spec, factory, post)] = spec
+                    try:
+                        pending[pool.submit(execute_run, spec, factory, post)] = spec
+                    except BrokenProcessPool:  # a worker died since the last wait: not this run's doing
+                        source.appendleft(spec)
+                        broken = True
                 if not pending:
                     break
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -9,6 +9,8 @@ import json
 import os
 import signal
 import uuid
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import pytest
@@ -118,3 +120,33 @@ def test_a_killed_worker_does_not_stop_the_others(tmp_path):
     assert (tmp_path / "marker").exists()
     for name in ("cth", "mpc-levelk", "mpc-oracle"):
         assert by[name]["status"] != "error", (name, by[name]["error"])
+
+
+class _BreaksOnSecondSubmit(ProcessPoolExecutor):
+    """The first pool built refuses its second submit as broken, as a real pool does when a worker
+    died between the dispatcher's wait and its next submit (the race seen once in CI)."""
+
+    built = 0
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        type(self).built += 1
+        self._first = type(self).built == 1
+        self._submits = 0
+
+    def submit(self, fn, /, *args, **kwargs):
+        self._submits += 1
+        if self._first and self._submits == 2:
+            raise BrokenProcessPool("a child process terminated abruptly")
+        return super().submit(fn, *args, **kwargs)
+
+
+def test_a_pool_found_broken_at_submit_loses_no_run(tmp_path, monkeypatch):
+    monkeypatch.setattr("scenarios.evaluate.ProcessPoolExecutor", _BreaksOnSecondSubmit)
+    res = evaluate(
+        SCENARIOS[:1], CONTROLLERS, tmp_path / "ev", factory=make_test_controller, workers=2, report=False
+    )
+    assert _BreaksOnSecondSubmit.built >= 2  # the pool was rebuilt ...
+    by = {r["controller"]: r for r in res.rows}
+    assert sorted(by) == sorted(CONTROLLERS)  # ... and every run finished
+    assert all(r["status"] != "error" for r in res.rows), [r["error"] for r in res.rows]
