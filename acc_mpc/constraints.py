@@ -181,6 +181,8 @@ def build_slots(
     mask = occ & (x > ego_front)
     ahead = mask.any(axis=1)
     rows = np.flatnonzero(ahead)
+    if rows.size == 0:  # in the lane only behind the truck: no lead
+        return out
     lengths = np.array([hypotheses[live[r]].length for r in rows])
     rear = x[rows] - lengths[:, None] - ego_x
     v = np.maximum(v[rows], 0.0)
@@ -209,7 +211,7 @@ def build_slots(
     out.rear[:k] = np.where(m, rear[kept], 1e3)
     out.stop[:k] = np.where(m, rear[kept] + v[kept] * v[kept] / (2.0 * lead_safe_decel), 1e3)
     out.gap_mask[:k] = m
-    out.safe_mask[:k] = m & np.array(safety_on)[:, None]
+    out.safe_mask[:k] = m & np.array(safety_on, dtype=bool)[:, None]
     out.weight[:k] = probs
     out.v_end[:k] = v[kept, -1]
     used = tuple(

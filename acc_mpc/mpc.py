@@ -547,7 +547,7 @@ class PredictiveMPC:
         in_lane = vehicles_in_ego_lane(obs.scene)
         lane_ids = tuple(v.id for v in in_lane)
         b_lead = self.config.lead_safe_decel
-        lane_stop = min((v.rear + v.v * v.v / (2.0 * b_lead) for v in in_lane), default=None)
+        lane_stop = min((stop_position(v, b_lead) for v in in_lane), default=None)
         road_limit = obs.scene.road.speed_limit
         v_ref = float(min(max(obs.set_speed, 0.0), road_limit))
         req = PlanRequest(
@@ -621,6 +621,14 @@ class PredictiveMPC:
         return cmd
 
 
+def stop_position(vehicle, decel: float) -> float:
+    """Where ``vehicle``'s rear bumper comes to rest if it brakes at ``decel`` (m/s², > 0) from now
+    (m, absolute): the stopped-equivalent position both the plan's ``lane_stop`` row (at
+    ``lead_safe_decel``) and :func:`emergency_decel` (at the measured braking) keep behind."""
+    v = max(float(vehicle.v), 0.0)
+    return float(vehicle.rear) + v * v / (2.0 * decel)
+
+
 def emergency_decel(ego, in_lane, config: MPCConfig) -> float:
     """The deceleration (m/s², ≥ 0) the truck needs now to stop behind every vehicle measured in its
     lane, each assumed to go on braking as it measurably does now (at least
@@ -638,8 +646,7 @@ def emergency_decel(ego, in_lane, config: MPCConfig) -> float:
     need = 0.0
     v = max(float(ego.v), 0.0)
     for veh in in_lane:
-        braking = max(-float(veh.a), EMERGENCY_MIN_LEAD_DECEL)
-        stop = veh.rear + float(veh.v) ** 2 / (2.0 * braking) if veh.v > 0 else veh.rear
+        stop = stop_position(veh, max(-float(veh.a), EMERGENCY_MIN_LEAD_DECEL))
         room = stop - ego.x - config.safety_margin - v * config.safety_reaction_time
         if v <= 0.0:
             continue

@@ -668,6 +668,11 @@ def stress_fields(result: Any) -> dict[str, Any]:
     ttc = float(m.get("min_ttc_s", math.inf))
     out["near_miss"] = bool(ttc < NEAR_MISS_TTC)
     out["fallback_runs"] = bool(np.any(np.asarray(s["fallback"], dtype=bool)))
+    # the controller itself failed (raised, or returned no Command: a bug; the simulator braked in
+    # its place), not an injected fault
+    out["controller_failed"] = any(
+        f.kind == "controller_error" and not str(f.detail).startswith("injected") for f in result.faults
+    )
     return out
 
 
@@ -697,6 +702,7 @@ CASE_COLUMNS = (
     "iso_accel_exceeded",
     "fallbacks",
     "fallback_runs",
+    "controller_failed",
     "faults",
     "fault_kinds",
     "required_decel",
@@ -770,6 +776,7 @@ def summarise_stress(
             "collision_kinds": kinds,
             "near_misses": count(ran, "near_miss"),
             "fallback_runs": count(ran, "fallback_runs"),
+            "controller_failed_runs": count(ran, "controller_failed"),
             "fallback_cycles": int(sum(int(float(r.get("fallbacks") or 0)) for r in ran)),
             "iso_decel_exceeded": count(ran, "iso_decel_exceeded"),
             "iso_jerk_exceeded": count(ran, "iso_jerk_exceeded"),
@@ -803,16 +810,18 @@ def table_markdown(table: Mapping[str, Mapping[str, Any]]) -> str:
     """The per-controller table as Markdown."""
     head = (
         "| controller | runs | errors | collisions | near misses (TTC < 1 s) | runs with fallbacks "
-        "(cycles) | ISO decel > limit (2 s avg) | ISO decel > limit, comfort-survivable cases | "
+        "(cycles) | runs where the controller itself failed | ISO decel > limit (2 s avg) | "
+        "ISO decel > limit, comfort-survivable cases | "
         "ISO jerk > limit (1 s avg) | accel > 2 m/s² | min gap m | min TTC s |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for c, e in table.items():
         kinds = ", ".join(f"{k} {v}" for k, v in sorted(e["collision_kinds"].items()))
         coll = f"{e['collisions']}" + (f" ({kinds})" if kinds else "")
         lines.append(
             f"| {c} | {e['runs']} | {e['errors']} | {coll} | {e['near_misses']} | "
-            f"{e['fallback_runs']} ({e['fallback_cycles']}) | {e['iso_decel_exceeded']} | "
+            f"{e['fallback_runs']} ({e['fallback_cycles']}) | {e.get('controller_failed_runs', 0)} | "
+            f"{e['iso_decel_exceeded']} | "
             f"{e['iso_decel_exceeded_comfort_cases']} of {e['comfort_cases']} | {e['iso_jerk_exceeded']} | "
             f"{e['iso_accel_exceeded']} | {_fmt(e['min_gap_m'], 1)} | {_fmt(e['min_ttc_s'], 2)} |"
         )

@@ -135,6 +135,25 @@ def test_slots_mask_occupancy_and_ignore_vehicles_behind(ocp3):
     assert slots.used[h_cut][2] is True  # p = 0.6 ≥ p_safe: safety constraint on
 
 
+def test_slots_when_every_lane_occupant_is_behind_the_truck(ocp3):
+    """A slower car alongside predicted to merge in behind the truck: in the lane, never ahead.
+    This raised a TypeError (an empty float array in a boolean mask) and the controller fell back to
+    braking — the four side collisions of the second stress sweep."""
+    beside = _cut_in(-8.0, 14.0, enter=1.0, p=0.6)  # rear 8 m behind the truck's front, slower
+    slots = build_slots(
+        [beside],
+        plan_time=0.0,
+        nodes=ocp3.nodes,
+        ego_x=0.0,
+        ego_v=20.0,
+        n_slots=3,
+        safety_probability=0.2,
+        lead_safe_decel=6.0,
+    )
+    assert slots.n_used == 0 and slots.dropped == 0
+    assert not slots.gap_mask.any() and not slots.safe_mask.any()
+
+
 def test_short_occupancy_between_nodes_is_not_lost():
     t = np.arange(0.0, 6.01, 0.05)
     traj = Trajectory(t, 50 + 20 * t, np.full(t.size, 1.85), np.full(t.size, 20.0), np.zeros(t.size, int))

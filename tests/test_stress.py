@@ -377,3 +377,19 @@ def test_a_car_merging_beside_the_truck_is_not_survivable():
     # far behind both trucks' rears (it merges behind the truck): not beside either
     behind = _merging_preview(-40.0, 15.0, 20.0, 25.5, 4.0)
     assert not enters_beside(behind, crit)
+
+
+def test_a_controller_that_fails_on_its_own_is_counted(tmp_path):
+    """A controller bug (an exception in step) is caught by the simulator, which brakes in its place;
+    the sweep counts those runs apart from injected faults so a bug cannot hide behind the fallback."""
+    from test_sim_support import BrokenController
+
+    def factory(spec):
+        ctrl = BrokenController() if spec.name == "mpc-cv" else IDMTestController()
+        ctrl.name = spec.name
+        return ctrl
+
+    res = run_stress(N, 0, ("cth", "mpc-cv"), tmp_path / "s", start=START, factory=factory)
+    assert res.table["mpc-cv"]["controller_failed_runs"] == N
+    assert res.table["cth"]["controller_failed_runs"] == 0
+    assert "runs where the controller itself failed" in (tmp_path / "s" / "summary.md").read_text()
