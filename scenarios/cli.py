@@ -8,8 +8,10 @@ Errors the user can fix (bad file, bad option) print one line on stderr and exit
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -254,6 +256,37 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------
 # evaluate: closed-loop fuel-saving evaluation (library: scenarios.evaluate)
 # ------------------------------------------------------------------------------------------------
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """The options `evaluate` and `stress` share: how runs execute, resume, and the fusion model."""
+    p.add_argument(
+        "--workers", type=int, default=1, help="parallel runs (local process pool or Dask workers)"
+    )
+    p.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
+    p.add_argument("--backend", choices=("local", "dask"), default="local", help="where runs execute")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
+    p.add_argument(
+        "--model", default=None, help="fusion model file for mpc-levelk (default: trained and cached)"
+    )
+    p.add_argument("--cache-dir", default=None, help="where the default fusion model is cached")
+    p.add_argument("--no-fusion", action="store_true", help="mpc-levelk with the level-k predictor alone")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """A kill (or a batch scheduler's SIGTERM) stops an evaluation or a sweep as Ctrl-C does: the
+    workers are ended and the finished runs stay on disk for --resume."""
+
+    def terminated(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "evaluate",
@@ -272,19 +305,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
         default="cth,mpc-cv,mpc-levelk,mpc-oracle",
         help="comma-separated controllers (cth, the baseline, is always run)",
     )
-    p.add_argument(
-        "--model", default=None, help="fusion model file for mpc-levelk (default: trained and cached)"
-    )
-    p.add_argument("--cache-dir", default=None, help="where the default fusion model is cached")
-    p.add_argument("--no-fusion", action="store_true", help="mpc-levelk with the level-k predictor alone")
     p.add_argument("--out", default="out/evaluate", help="output folder (default out/evaluate)")
-    p.add_argument(
-        "--workers", type=int, default=1, help="parallel runs (local process pool or Dask workers)"
-    )
     p.add_argument("--seed", type=int, default=0, help="evaluation seed (traffic, driver parameters)")
-    p.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
-    p.add_argument("--backend", choices=("local", "dask"), default="local", help="where runs execute")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
+    _add_run_options(p)
     p.add_argument(
         "--data-dir", default=None, help="real data folder for replay scenarios (default ../shared/data)"
     )
@@ -292,7 +315,6 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick", action="store_true", help="smoke run: every scenario at a quarter of its distance"
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--set",
         action="append",
@@ -319,7 +341,9 @@ def _run_evaluate(args: argparse.Namespace) -> int:
     from scenarios.sumo import SumoNotAvailable
 
     try:
-        result = evaluate_command(args, command="levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else "")
+        with _sigterm_as_interrupt():
+            command = "levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else ""
+            result = evaluate_command(args, command=command)
     except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
         raise UserError(str(exc)) from None
     print(summary_table_markdown(result.summary))
@@ -434,10 +458,7 @@ def _add_stress(sub: argparse._SubParsersAction) -> None:
         help="comma-separated controllers (no baseline is added)",
     )
     p.add_argument("--out", default="out/stress", help="output folder (default out/stress)")
-    p.add_argument(
-        "--workers", type=int, default=1, help="parallel runs (local process pool or Dask workers)"
-    )
-    p.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
+    _add_run_options(p)
     p.add_argument(
         "--sensor",
         choices=("ideal", "realistic"),
@@ -450,20 +471,10 @@ def _add_stress(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="inject 1–3 random faults per case (solver, perception, controller)",
     )
-    p.add_argument(
-        "--model", default=None, help="fusion model file for mpc-levelk (default: trained and cached)"
-    )
-    p.add_argument("--cache-dir", default=None, help="where the default fusion model is cached")
-    p.add_argument("--no-fusion", action="store_true", help="mpc-levelk with the level-k predictor alone")
-    p.add_argument("--backend", choices=("local", "dask"), default="local", help="where runs execute")
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a local cluster)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_stress)
 
 
 def _run_stress(args: argparse.Namespace) -> int:
-    import signal
-
     from scenarios.stress import stress_command, table_markdown
 
     if args.n < 1:
@@ -471,14 +482,8 @@ def _run_stress(args: argparse.Namespace) -> int:
     if args.start < 0:
         raise UserError(f"--start must be ≥ 0, got {args.start}")
 
-    def terminated(signum, frame):  # a kill (or a batch scheduler) stops the sweep as Ctrl-C does:
-        raise KeyboardInterrupt  # the workers are ended, the finished runs stay for --resume
-
-    previous = signal.signal(signal.SIGTERM, terminated)
-    try:
+    with _sigterm_as_interrupt():
         result = stress_command(args, command="levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else "")
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     print(table_markdown(result.table))
     print()
     print(

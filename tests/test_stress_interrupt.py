@@ -150,3 +150,16 @@ def test_a_pool_found_broken_at_submit_loses_no_run(tmp_path, monkeypatch):
     by = {r["controller"]: r for r in res.rows}
     assert sorted(by) == sorted(CONTROLLERS)  # ... and every run finished
     assert all(r["status"] != "error" for r in res.rows), [r["error"] for r in res.rows]
+
+
+def test_sigterm_stops_evaluate_and_stress_as_ctrl_c_does():
+    """Both commands run inside ``_sigterm_as_interrupt``: a kill becomes the KeyboardInterrupt whose
+    handling the tests above check (workers ended, finished runs kept), and the handler is restored."""
+    from scenarios.cli import _sigterm_as_interrupt
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), _sigterm_as_interrupt():
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):  # the handler runs at the next bytecode; never reached in practice
+            pass
+    assert signal.getsignal(signal.SIGTERM) is before
