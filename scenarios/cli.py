@@ -471,6 +471,13 @@ def _add_stress(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="inject 1–3 random faults per case (solver, perception, controller)",
     )
+    p.add_argument(
+        "--simulator",
+        choices=("project", "sumo"),
+        default="project",
+        help="run the cases in the project's simulator (default) or in SUMO (pip install "
+        "'levelk-acc[sumo]'): the same scripted cut-ins, brakes and cut-outs, SUMO's drivers for the rest",
+    )
     p.set_defaults(func=_run_stress)
 
 
@@ -482,8 +489,14 @@ def _run_stress(args: argparse.Namespace) -> int:
     if args.start < 0:
         raise UserError(f"--start must be ≥ 0, got {args.start}")
 
-    with _sigterm_as_interrupt():
-        result = stress_command(args, command="levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else "")
+    from scenarios.sumo import SumoNotAvailable
+
+    try:
+        with _sigterm_as_interrupt():
+            command = "levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else ""
+            result = stress_command(args, command=command)
+    except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
+        raise UserError(str(exc)) from None
     print(table_markdown(result.table))
     print()
     print(

@@ -46,7 +46,7 @@ from scenarios.traffic import Body, LevelKPolicy, Traffic, TrafficConfig, build_
 from vehicle_models.config import require
 from vehicle_models.fuel import CirclesFuelModel
 from vehicle_models.roles import OCCUPANCY_OVERLAP, Command, Controller, Observation, Trajectory
-from vehicle_models.scene import VehicleState
+from vehicle_models.scene import Road, VehicleState
 from vehicle_models.truck import TruckParams, TruckPlant
 
 __all__ = [
@@ -324,6 +324,19 @@ class _Oracle:
             if int(vid) in predicted and -sensor_range[1] <= dx <= sensor_range[0]:
                 err = abs(predicted[int(vid)] - traffic.x[i])
                 self.max_error = err if math.isnan(self.max_error) else max(self.max_error, err)
+
+
+def run_faults(
+    scenario: Scenario, road: Road, controller: Controller, opts: SimOptions, seed: int
+) -> tuple[Perception, tuple[FaultSpec, ...], SolverFaults]:
+    """A run's perception, its faults and its solver-fault hooks: the options' faults and sensor
+    model, with a scenario's own (a stress case's file carries them) added to / taking the place of
+    them. Both simulators (this one and scenarios.sumo) build a run's faults here."""
+    all_faults = tuple(opts.faults) + tuple(scenario.faults)
+    sensor = scenario.perception if scenario.perception is not None else opts.perception
+    perception = Perception(road, sensor, all_faults, seed=seed * 1_000_003 + scenario.seed)
+    solver = SolverFaults(controller, tuple(f for f in all_faults if f.kind in SOLVER_FAULTS), seed)
+    return perception, all_faults, solver
 
 
 class SolverFaults:
@@ -613,11 +626,7 @@ def run_scenario(
     truck = opts.truck
     ego_y = (scenario.ego.lane + 0.5) * road.lane_width
     traffic = build_traffic(scenario, seed, config=opts.traffic, policy=policy)
-    # a scenario's own fault injection and sensor model (a stress case's file carries them)
-    all_faults = tuple(opts.faults) + tuple(scenario.faults)
-    sensor = scenario.perception if scenario.perception is not None else opts.perception
-    perception = Perception(road, sensor, all_faults, seed=seed * 1_000_003 + scenario.seed)
-    solver_faults = SolverFaults(controller, tuple(f for f in all_faults if f.kind in SOLVER_FAULTS), seed)
+    perception, all_faults, solver_faults = run_faults(scenario, road, controller, opts, seed)
     plant = TruckPlant(truck, substep=opts.plant_substep)
     grade0 = grade_at(scenario.grade_profile, 0.0)
     state = plant.reset(0.0, scenario.ego.speed, 0.0, grade0)
@@ -655,7 +664,9 @@ def run_scenario(
                 ):
                     rec[key].append(t if arr is None else float(arr[i]))
         if oracle is not None:
-            oracle.verify(k, traffic, state.x, (sensor.range_ahead, sensor.range_behind))
+            oracle.verify(
+                k, traffic, state.x, (perception.config.range_ahead, perception.config.range_behind)
+            )
         if k == n_max or completed or stopped:
             # final sample: state only
             cycle.record(t, state.x, state.v, state.a, gap, lead_v, lead_id, grade)

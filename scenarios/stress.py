@@ -883,9 +883,11 @@ def run_stress(
     progress: bool = False,
     command: str = "",
     start: int = 0,
+    simulator: str = "project",
 ) -> StressResult:
     """Draw cases ``start … start+n−1`` and run every controller through each (see the module
-    docstring). Prints nothing except the optional tqdm progress bar (stderr)."""
+    docstring), in the project's simulator or (``simulator="sumo"``, issue 8) in SUMO. Prints
+    nothing except the optional tqdm progress bar (stderr)."""
     from scenarios.evaluate import RUNS_DIR, _atomic_json, _dispatch, finished_run, plan_runs
 
     if n < 1:
@@ -894,6 +896,10 @@ def run_stress(
         raise ValueError(f"--workers must be at least 1, got {workers}")
     if backend not in ("local", "dask"):
         raise ValueError(f"--backend must be 'local' or 'dask', got {backend!r}")
+    if simulator == "sumo":
+        from scenarios.sumo import require_sumo
+
+        require_sumo()  # before drawing: without SUMO say how to install it, at once
     controllers = list(controllers)
     crit = criterion or Criterion()
     wall0 = _time.perf_counter()
@@ -911,7 +917,14 @@ def run_stress(
         shutil.rmtree(fail_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     # evaluation seed 0: `levelk-acc evaluate --scenario FILE` (default --seed 0) replays a case exactly
-    specs = plan_runs([c.scenario for c in cases], controllers, seed=0, options=SimOptions(), model=model)
+    specs = plan_runs(
+        [c.scenario for c in cases],
+        controllers,
+        seed=0,
+        options=SimOptions(),
+        model=model,
+        simulator=simulator,
+    )
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for spec in specs:
@@ -960,6 +973,7 @@ def run_stress(
         "seed": seed,
         "sensor": sensor,
         "faults": faults,
+        "simulator": simulator,
         "criterion": {k: getattr(crit, k) for k in crit.__dataclass_fields__},
         "controllers": controllers,
         "runs_planned": len(specs),
@@ -1068,7 +1082,7 @@ def summary_markdown(doc: Mapping[str, Any]) -> str:
         f"Command: `{doc['command']}`" if doc.get("command") else "",
         "",
         f"{doc['n']} cases (seed {doc['seed']}, sensor {doc['sensor']}, "
-        f"faults {'on' if doc['faults'] else 'off'}): "
+        f"faults {'on' if doc['faults'] else 'off'}, simulator {doc.get('simulator', 'project')}): "
         + ", ".join(f"{k} {v}" for k, v in doc["kinds"].items())
         + f"; {doc['comfort_survivable_cases']} survivable within {crit['comfort_decel']} m/s². "
         f"{doc['runs_finished']} of {doc['runs_planned']} runs finished.",
@@ -1105,6 +1119,7 @@ def stress_command(args: Any, command: str = "") -> StressResult:
         progress=not args.no_progress,
         command=command,
         start=args.start,
+        simulator=getattr(args, "simulator", "project"),
     )
 
 

@@ -108,7 +108,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from scenarios.perception import FaultRecord, Perception
+from scenarios.perception import FaultRecord
 from scenarios.simulator import (
     ORACLE_CHECK_HORIZON,
     ControlCycle,
@@ -117,6 +117,7 @@ from scenarios.simulator import (
     check_bodies,
     finish_run,
     record_contact,
+    run_faults,
 )
 from scenarios.suite import EGO_ID, EventSpec, Scenario
 from vehicle_models.config import require
@@ -1180,7 +1181,7 @@ def _loop(
     )
     ego_lane = scenario.ego.lane
     ego_y = frame.lane_center_y(ego_lane)
-    perception = Perception(road, opts.perception, opts.faults, seed=seed * 1_000_003 + scenario.seed)
+    perception, all_faults, solver_faults = run_faults(scenario, road, controller, opts, seed)
     plant = TruckPlant(truck, substep=opts.plant_substep)
     state = plant.reset(0.0, scenario.ego.speed, 0.0, 0.0)
     controller.reset()
@@ -1193,7 +1194,9 @@ def _loop(
     y_prev: dict[int, float] = {}
     fine = {k: [v] for k, v in (("t", 0.0), ("x", state.x), ("v", state.v), ("a", state.a), ("grade", 0.0))}
     faults: list[FaultRecord] = []
-    cycle = ControlCycle(controller, opts, opts.faults, faults, extra_columns=("sumo_fuel_rate",))
+    cycle = ControlCycle(
+        controller, opts, all_faults, faults, solver_faults=solver_faults, extra_columns=("sumo_fuel_rate",)
+    )
     record: dict[int, dict[str, list[float]]] | None = {} if opts.record_traffic else None
     collision = None
     touching: set[int] = set()
@@ -1203,7 +1206,7 @@ def _loop(
     position_error = 0.0
     speed_error = 0.0
     seen_vehicles: set[int] = set()
-    sensor = (opts.perception.range_ahead, opts.perception.range_behind)
+    sensor = (perception.config.range_ahead, perception.config.range_behind)
     n_max = int(math.floor(duration / dt + 1e-9))
 
     def check(rows: np.ndarray, ego_x: float):  # _truth's rows: id, x, y, v, a, length, width, vy

@@ -267,7 +267,7 @@ def finish_sumo_evaluation(result: Any, controllers: Sequence[str], mass: float,
 def evaluate_sumo_command(args: Any, command: str = "") -> Any:
     """``levelk-acc evaluate --simulator sumo`` from parsed arguments (see scenarios.cli)."""
     from scenarios.controllers import parse_controllers
-    from scenarios.evaluate import evaluate, resolve_model, run_options, with_scale
+    from scenarios.evaluate import evaluate, parse_controller_options, resolve_model, run_options, with_scale
     from scenarios.simulator import SimOptions
     from scenarios.sumo import TRUCK_EMISSION_CLASS, require_sumo, sumo_versions
     from scenarios.sumo_suite import resolve_sumo_scenarios
@@ -278,12 +278,14 @@ def evaluate_sumo_command(args: Any, command: str = "") -> Any:
     if args.quick:
         scenarios = with_scale(scenarios, 0.25)
     model, model_source = resolve_model(args, controllers)
+    controller_options = parse_controller_options(getattr(args, "set", []) or [], controllers)
     versions = sumo_versions()
     result = evaluate(
         scenarios,
         controllers,
         args.out,
         model=model,
+        controller_options=controller_options,
         **run_options(args),
         extra_provenance={
             "command": command,
@@ -291,6 +293,7 @@ def evaluate_sumo_command(args: Any, command: str = "") -> Any:
             f"{versions.get('libsumo')}, traci {versions.get('traci')}; truck emission class "
             f"{TRUCK_EMISSION_CLASS}): {where}" + ("; " + "; ".join(notes) if notes else ""),
             "model_source": model_source,
+            "controller_options": controller_options,
         },
         simulator="sumo",
     )

@@ -69,6 +69,20 @@ def test_without_sumo_the_option_says_how_to_install(monkeypatch, capsys, tmp_pa
     assert "Traceback" not in err
 
 
+def test_without_sumo_the_stress_option_says_how_to_install(monkeypatch, capsys, tmp_path):
+    from scenarios.cli import main
+
+    monkeypatch.setattr("scenarios.sumo._binary", lambda name: None)
+    status = main(
+        ["stress", "--n", "2", "--simulator", "sumo", "--controllers", "cth", "--out", str(tmp_path)]
+    )
+    err = capsys.readouterr().err
+    assert status == 2
+    assert 'pip install "levelk-acc[sumo]"' in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "runs").exists()  # refused before drawing or running anything
+
+
 def test_sumo_suite_file_is_strict(tmp_path):
     from scenarios.sumo_suite import load_sumo_scenarios, load_sumo_suite
 
@@ -330,12 +344,13 @@ def test_cli_evaluate_sumo_reports_both_fuel_models(tmp_path, capsys):
     out = tmp_path / "out"
     status = main(
         ["evaluate", "--simulator", "sumo", "--scenario", str(path), "--controllers", "cth,mpc-cv",
-         "--out", str(out), "--no-progress"]
+         "--out", str(out), "--no-progress", "--set", "mpc-cv.time_gap=2.0"]
     )  # fmt: skip
     printed = capsys.readouterr().out
     assert status == 0
     assert "HBEFA4 L/100 km" in printed and "CIRCLES L/100 km" in printed
     doc = json.loads((out / "results.json").read_text(encoding="utf-8"))
+    assert doc["provenance"]["controller_options"] == {"mpc-cv": {"time_gap": 2.0}}  # --set reaches SUMO runs
     summary = doc["sumo"]["summary"]
     assert summary["cth"]["project_fuel_l_per_100km"] > 0 and summary["cth"]["sumo_fuel_l_per_100km"] > 0
     # a short run: the kinetic-energy correction (against cth's final speed) can dominate mpc-cv's figure
@@ -369,3 +384,38 @@ def test_traci_backend_gives_the_libsumo_result():
     assert runs["libsumo"].metrics["sumo_backend"] == "libsumo"
     for key in ("x", "v", "gap", "sumo_fuel_rate"):
         np.testing.assert_allclose(runs["traci"].series[key], runs["libsumo"].series[key], atol=1e-9)
+
+
+@needs_sumo
+def test_stress_sweep_in_sumo_and_its_failures_replay(tmp_path):
+    """`levelk-acc stress --simulator sumo`: the same drawn cases (the scripted cut-in, brake or cut-out
+    applied in SUMO), every run recorded, the stress.json saying which simulator; a failing case's
+    file replays in SUMO with the same outcome."""
+    from scenarios.evaluate import evaluate
+    from scenarios.scenario_io import load_scenarios
+    from scenarios.stress import run_stress
+
+    # cases 5-7 of seed 0 are braking leads (tests/test_stress.py pins the draw); mpc-cv never brakes
+    def factory(spec):
+        if spec.name == "mpc-cv":
+            from test_sim_support import ConstantController
+
+            ctrl = ConstantController(accel=0.0)
+            ctrl.name = spec.name
+            return ctrl
+        return build_controller(spec)
+
+    res = run_stress(3, 0, ("cth", "mpc-cv"), tmp_path / "s", start=5, simulator="sumo", factory=factory)
+    doc = json.loads((tmp_path / "s" / "stress.json").read_text())
+    assert doc["simulator"] == "sumo" and doc["runs_finished"] == 6
+    assert res.table["cth"]["collisions"] == 0 and res.table["cth"]["errors"] == 0
+    assert res.table["mpc-cv"]["collisions"] >= 1  # SUMO's lead really brakes as the case says
+    with (tmp_path / "s" / "failures" / "index.csv").open() as fh:
+        hit = next(
+            r for r in csv.DictReader(fh) if r["controller"] == "mpc-cv" and r["outcome"] == "collision"
+        )
+    row = next(r for r in res.rows if r["controller"] == "mpc-cv" and str(r["index"]) == hit["index"])
+    scenarios = load_scenarios(tmp_path / "s" / "failures" / hit["file"])
+    again = evaluate(scenarios, ["mpc-cv"], tmp_path / "r", factory=factory, report=False, simulator="sumo")
+    assert again.rows[0]["status"] == "collision"
+    assert again.rows[0]["collision_time_s"] == row["collision_time_s"]
