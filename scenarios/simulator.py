@@ -578,9 +578,12 @@ def finish_run(
     warnings: Sequence[str],
 ) -> RunResult:
     """The :class:`RunResult` of a run (both runners'): the recorded lists as arrays, the wall time
-    since ``wall0`` (``perf_counter``), :func:`scenarios.metrics.run_metrics` filled in."""
+    since ``wall0`` (``perf_counter``), :func:`scenarios.metrics.run_metrics` filled in; the
+    controller's solver time limit, if a fault changed it, is restored."""
     from scenarios.metrics import run_metrics
 
+    if cycle.solver_faults is not None:
+        cycle.solver_faults.finish()
     traffic_record = None
     if record is not None:
         traffic_record = {vid: {key: np.asarray(v) for key, v in rec.items()} for vid, rec in record.items()}
@@ -716,7 +719,6 @@ def run_scenario(
         if state.x >= distance:
             completed = True
 
-    solver_faults.finish()
     return finish_run(
         scenario,
         controller,

@@ -419,3 +419,22 @@ def test_stress_sweep_in_sumo_and_its_failures_replay(tmp_path):
     again = evaluate(scenarios, ["mpc-cv"], tmp_path / "r", factory=factory, report=False, simulator="sumo")
     assert again.rows[0]["status"] == "collision"
     assert again.rows[0]["collision_time_s"] == row["collision_time_s"]
+
+
+@needs_sumo
+def test_a_records_own_faults_apply_in_sumo_and_the_time_limit_is_restored():
+    """A stress case's file carries its faults; SUMO runs them as the project's simulator does —
+    perception faults through the shared Perception, solver faults through the MPC's own hooks — and
+    a solver time limit still in force when the run ends is given back."""
+    import dataclasses
+
+    from scenarios.perception import FaultSpec
+    from scenarios.sumo import run_sumo_scenario
+
+    faults = (FaultSpec("dropout", 1.0, 2.0, vehicle=1), FaultSpec("solver_timeout", 3.0, 99.0, value=0.001))
+    sc = dataclasses.replace(_cut_in(duration=5.0, distance=150.0), faults=faults)
+    inner = build_controller(ControllerSpec("mpc-cv"))
+    res = run_sumo_scenario(sc, inner)
+    kinds = {f.kind for f in res.faults}
+    assert {"dropout", "solver_timeout"} <= kinds, kinds
+    assert inner.mpc.solver.time_limit_ms is None  # the run ended inside the window: restored
