@@ -196,6 +196,13 @@ def code_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def utc_now() -> str:
+    """Now, UTC, to the second, ISO 8601 (the provenance's ``date_utc`` / ``finished_utc``)."""
+    import datetime as dt
+
+    return dt.datetime.now(dt.UTC).replace(microsecond=0).isoformat()
+
+
 def plan_runs(
     scenarios: Sequence[Scenario],
     controllers: Sequence[str],
@@ -737,6 +744,10 @@ def evaluate(
         raise ValueError(f"--workers must be at least 1, got {workers}")
     if not scenarios:
         raise ValueError("evaluate: no scenarios to run")
+    from scenarios.report import provenance
+
+    # the code that runs is the code at the start: record it then (the tree may change during a long run)
+    prov = provenance(model=model, seed=seed, extra=extra_provenance)
     out = Path(out_dir)
     runs_dir = out / RUNS_DIR
     if runs_dir.exists() and not resume:
@@ -809,9 +820,7 @@ def evaluate(
     summary = summarise(
         rows, list(controllers), {c: {k: np.asarray(v) for k, v in d.items()} for c, d in timing.items()}
     )
-    from scenarios.report import provenance
-
-    prov = provenance(model=model, seed=seed, extra=extra_provenance)
+    prov["finished_utc"] = utc_now()
     doc = {
         "provenance": prov,
         "summary": summary["summary"],

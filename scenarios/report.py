@@ -108,7 +108,7 @@ def provenance(
         "levelk_acc_version": __version__,
         "git_commit": commit or "unknown (not a git checkout)",
         "git_dirty": bool(dirty) if dirty is not None else None,
-        "date_utc": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
+        "date_utc": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),  # when it started
         "machine": {
             "hostname": socket.gethostname(),
             "platform": platform.platform(),
@@ -280,7 +280,11 @@ def _provenance_lines(prov: Mapping[str, Any]) -> list[tuple[str, str]]:
             "git commit",
             f"{prov.get('git_commit')}{' (uncommitted changes)' if prov.get('git_dirty') else ''}",
         ),
-        ("date (UTC)", str(prov.get("date_utc"))),
+        (
+            "date (UTC)",
+            f"started {prov.get('date_utc')}"
+            + (f", finished {prov['finished_utc']}" if prov.get("finished_utc") else ""),
+        ),
         (
             "machine",
             f"{m.get('hostname')} · {m.get('platform')} · {m.get('processor')} · {m.get('cpu_count')} CPUs · "

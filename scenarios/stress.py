@@ -900,6 +900,10 @@ def run_stress(
         from scenarios.sumo import require_sumo
 
         require_sumo()  # before drawing: without SUMO say how to install it, at once
+    from scenarios.report import provenance
+
+    # the code that runs is the code at the start: record it then (the tree may change during a sweep)
+    prov = provenance(model=model, seed=seed, extra={"command": command})
     controllers = list(controllers)
     crit = criterion or Criterion()
     wall0 = _time.perf_counter()
@@ -986,9 +990,9 @@ def run_stress(
         "table": table,
         "failures": [str(p.relative_to(out)) for p in failures],
     }
-    from scenarios.report import provenance
+    from scenarios.evaluate import utc_now
 
-    doc["provenance"] = provenance(model=model, seed=seed, extra={"command": command})
+    doc["provenance"] = {**prov, "finished_utc": utc_now()}
     _atomic_json(out / "stress.json", doc)
     (out / "summary.md").write_text(summary_markdown(doc), encoding="utf-8")
     return StressResult(all_rows, table, cases, out, failures, ran, skipped)

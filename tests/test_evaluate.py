@@ -169,3 +169,26 @@ def test_run_keys_and_digests():
     assert [s.digest for s in again] == [s.digest for s in specs]
     other = plan_runs(SCENARIOS, CONTROLLERS, seed=2, options=SimOptions(fallback_decel=2.5))
     assert not {s.digest for s in other} & {s.digest for s in specs}
+
+
+def test_provenance_is_the_code_at_the_start(tmp_path, monkeypatch):
+    """A long evaluation records the commit it started from (the tree may change while it runs), and
+    when it finished."""
+    import scenarios.report
+
+    events: list[str] = []
+    real = scenarios.report.provenance
+
+    def recording(*args, **kwargs):
+        events.append("provenance")
+        return real(*args, **kwargs)
+
+    def factory(spec):
+        events.append("run")
+        return make_test_controller(spec)
+
+    monkeypatch.setattr(scenarios.report, "provenance", recording)
+    evaluate(SCENARIOS[:1], ["cth"], tmp_path / "ev", factory=factory, report=False)
+    assert events == ["provenance", "run"]
+    prov = json.loads((tmp_path / "ev" / "results.json").read_text())["provenance"]
+    assert prov["finished_utc"] >= prov["date_utc"]
