@@ -589,12 +589,12 @@ class PredictiveMPC:
             need = emergency_decel(ego, in_lane, self.config)
             info["emergency_decel"] = need
             if need > self.config.comfort.decel(ego.v):  # beyond what the comfort-limited plan may do
-                need = min(need * EMERGENCY_MARGIN, self.config.ego_safe_decel)
-            if need > self.config.comfort.decel(ego.v) and -need < accel:
-                accel = -need
-                fallback = f"emergency braking at {need:.2f} m/s² (lead braking beyond the plan)" + (
-                    f"; {fallback}" if fallback else ""
-                )
+                need = min(need * EMERGENCY_MARGIN, self.config.ego_safe_decel)  # still > comfort
+                if -need < accel:
+                    accel = -need
+                    fallback = f"emergency braking at {need:.2f} m/s² (lead braking beyond the plan)" + (
+                        f"; {fallback}" if fallback else ""
+                    )
         cmd = Command(
             accel=accel,
             fallback=fallback,
@@ -643,13 +643,13 @@ def emergency_decel(ego, in_lane, config: MPCConfig) -> float:
     ramp — too late (the stress sweep's lead-brake collisions). This check, outside the optimisation
     like a production ACC's emergency brake, overrides the plan's first command when the need exceeds
     the comfort deceleration (:meth:`PredictiveMPC.step`)."""
-    need = 0.0
     v = max(float(ego.v), 0.0)
+    if v <= 0.0:  # standing still: nothing to brake
+        return 0.0
+    need = 0.0
     for veh in in_lane:
         stop = stop_position(veh, max(-float(veh.a), EMERGENCY_MIN_LEAD_DECEL))
         room = stop - ego.x - config.safety_margin - v * config.safety_reaction_time
-        if v <= 0.0:
-            continue
         need = max(need, config.ego_safe_decel if room <= 0.0 else v * v / (2.0 * room))
     return float(min(need, config.ego_safe_decel))
 

@@ -196,13 +196,6 @@ def code_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def utc_now() -> str:
-    """Now, UTC, to the second, ISO 8601 (the provenance's ``date_utc`` / ``finished_utc``)."""
-    import datetime as dt
-
-    return dt.datetime.now(dt.UTC).replace(microsecond=0).isoformat()
-
-
 def plan_runs(
     scenarios: Sequence[Scenario],
     controllers: Sequence[str],
@@ -744,7 +737,7 @@ def evaluate(
         raise ValueError(f"--workers must be at least 1, got {workers}")
     if not scenarios:
         raise ValueError("evaluate: no scenarios to run")
-    from scenarios.report import provenance
+    from scenarios.report import provenance, utc_now
 
     # the code that runs is the code at the start: record it then (the tree may change during a long run)
     prov = provenance(model=model, seed=seed, extra=extra_provenance)

@@ -85,6 +85,11 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def utc_now() -> str:
+    """Now, UTC, to the second, ISO 8601 (the provenance's ``date_utc`` and ``finished_utc``)."""
+    return _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()
+
+
 def provenance(
     model: str | None = None, seed: int = 0, extra: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
@@ -108,7 +113,7 @@ def provenance(
         "levelk_acc_version": __version__,
         "git_commit": commit or "unknown (not a git checkout)",
         "git_dirty": bool(dirty) if dirty is not None else None,
-        "date_utc": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),  # when it started
+        "date_utc": utc_now(),  # when it started
         "machine": {
             "hostname": socket.gethostname(),
             "platform": platform.platform(),

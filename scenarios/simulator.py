@@ -56,6 +56,7 @@ __all__ = [
     "RunResult",
     "SimOptions",
     "check_bodies",
+    "controller_failed_itself",
     "finish_run",
     "grade_at",
     "record_contact",
@@ -403,6 +404,17 @@ def _safe_step(controller: Controller, obs: Observation) -> tuple[Command | None
 
 
 CONTROLLER_FAULTS = ("controller_error", "controller_timeout")
+# the detail of a controller fault the run injected (FaultSpec), as opposed to one of the controller's own
+INJECTED_FAILURE = "injected controller failure"
+INJECTED_TIMEOUT = "injected timeout: command arrived late"
+
+
+def controller_failed_itself(fault: FaultRecord) -> bool:
+    """Whether ``fault`` is the controller's own failure — its step raised or returned no ``Command``
+    and the simulator braked in its place — rather than an injected one (a bug to count, not a test)."""
+    return fault.kind == "controller_error" and fault.detail != INJECTED_FAILURE
+
+
 # RunResult.series, per control cycle (``fuel_rate`` is added from these at the end of a run)
 SERIES_COLUMNS = (
     "t",
@@ -471,7 +483,7 @@ class ControlCycle:
         injected = next((f for f in self.controller_faults if f.active(t)), None)
         cmd: Command | None
         if injected is not None and injected.kind == "controller_error":
-            cmd, err, ms = None, "injected controller failure", 0.0
+            cmd, err, ms = None, INJECTED_FAILURE, 0.0
         else:
             if self.solver_faults is not None:
                 solver_seen = self.solver_faults.before_step(t)
@@ -479,11 +491,11 @@ class ControlCycle:
                 fault_now = fault_now or bool(solver_seen)
             cmd, err, ms = _safe_step(self.controller, obs)
             if injected is not None and injected.kind == "controller_timeout" and cmd is not None:
-                cmd, err = None, "injected timeout: command arrived late"
+                cmd, err = None, INJECTED_TIMEOUT
         if cmd is None:
             fault_now = True
             self._late_cycles += 1
-            timeout = err is not None and err.startswith("injected timeout")
+            timeout = err == INJECTED_TIMEOUT
             kind = "controller_timeout" if timeout else "controller_error"
             self.faults.append(FaultRecord(t, kind, -1, err or ""))
             if timeout and self._late_cycles <= opts.timeout_hold_cycles:

@@ -64,7 +64,7 @@ import numpy as np
 from scenarios.controllers import CONTROLLER_NAMES
 from scenarios.perception import FaultSpec, PerceptionConfig
 from scenarios.scenario_io import write_scenarios
-from scenarios.simulator import SimOptions
+from scenarios.simulator import SimOptions, controller_failed_itself
 from scenarios.suite import EgoSpec, EventSpec, RandomTrafficSpec, RoadSpec, Scenario, VehicleSpec
 from vehicle_models.config import require
 from vehicle_models.physics import braking_distance
@@ -276,9 +276,6 @@ def check_survivable(
     return ok and not enters_beside(pv, criterion), min_gap, min_ttc
 
 
-TRUCK_LENGTH = 16.5  # m, the ghost truck's body (TruckParams' tractor-trailer)
-
-
 def enters_beside(pv: Preview, criterion: Criterion) -> bool:
     """Whether some vehicle moves into the truck's lane beside it: when its body starts to overlap the
     lane it overlaps, longitudinally (with ``criterion.margin``), the body of the ghost truck or of a
@@ -290,6 +287,7 @@ def enters_beside(pv: Preview, criterion: Criterion) -> bool:
     case where that happens is not one a reasonable controller can be asked to survive."""
     if pv.x.shape[0] == 0:
         return False
+    truck_length = TruckParams().length  # the ghost is the default truck
     starts = pv.occupies[:, 1:] & ~pv.occupies[:, :-1]
     rows, cols = np.nonzero(starts)
     for j, k in zip(rows.tolist(), (cols + 1).tolist(), strict=True):
@@ -297,7 +295,7 @@ def enters_beside(pv: Preview, criterion: Criterion) -> bool:
         for truck_front in (pv.ghost_x[k], pv.v0 * pv.t[k]):
             if (
                 rear < truck_front + criterion.margin
-                and front > truck_front - TRUCK_LENGTH - criterion.margin
+                and front > truck_front - truck_length - criterion.margin
             ):
                 return True
     return False
@@ -670,9 +668,7 @@ def stress_fields(result: Any) -> dict[str, Any]:
     out["fallback_runs"] = bool(np.any(np.asarray(s["fallback"], dtype=bool)))
     # the controller itself failed (raised, or returned no Command: a bug; the simulator braked in
     # its place), not an injected fault
-    out["controller_failed"] = any(
-        f.kind == "controller_error" and not str(f.detail).startswith("injected") for f in result.faults
-    )
+    out["controller_failed"] = any(controller_failed_itself(f) for f in result.faults)
     return out
 
 
@@ -900,7 +896,7 @@ def run_stress(
         from scenarios.sumo import require_sumo
 
         require_sumo()  # before drawing: without SUMO say how to install it, at once
-    from scenarios.report import provenance
+    from scenarios.report import provenance, utc_now
 
     # the code that runs is the code at the start: record it then (the tree may change during a sweep)
     prov = provenance(model=model, seed=seed, extra={"command": command})
@@ -990,8 +986,6 @@ def run_stress(
         "table": table,
         "failures": [str(p.relative_to(out)) for p in failures],
     }
-    from scenarios.evaluate import utc_now
-
     doc["provenance"] = {**prov, "finished_utc": utc_now()}
     _atomic_json(out / "stress.json", doc)
     (out / "summary.md").write_text(summary_markdown(doc), encoding="utf-8")

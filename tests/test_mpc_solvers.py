@@ -102,22 +102,18 @@ def test_fuel_rows_are_the_planning_model(ocp3):
 
 
 # --- constraint slots ----------------------------------------------------------------------------
+def _slots(hyps, nodes, **options):
+    """build_slots for a truck at x = 0 m, 20 m/s at t = 0, 3 slots, leads braking at 6 m/s²."""
+    kw = dict(plan_time=0.0, ego_x=0.0, ego_v=20.0, n_slots=3, lead_safe_decel=6.0)
+    return build_slots(hyps, nodes=nodes, **(kw | options))
+
+
 def test_slots_mask_occupancy_and_ignore_vehicles_behind(ocp3):
     nodes = ocp3.nodes
     lead = _lead(40.0, 20.0)
     cut = _cut_in(30.0, 20.0, enter=2.0, p=0.6)
     behind = _lead(-30.0, 30.0, vid=5)  # overtakes from behind: never a lead in the horizon ahead...
-    slots = build_slots(
-        [cut, lead, behind],
-        plan_time=0.0,
-        nodes=nodes,
-        ego_x=0.0,
-        ego_v=20.0,
-        n_slots=3,
-        safety_probability=0.2,
-        lead_safe_decel=6.0,
-        current_lane_vehicles=[1],
-    )
+    slots = _slots([cut, lead, behind], nodes, safety_probability=0.2, current_lane_vehicles=[1])
     ids = [u[0] for u in slots.used]
     assert ids[0] == 1 and 2 in ids  # likeliest first
     # ...until it is ahead of the truck: then it counts (front ahead of the truck's front)
@@ -140,16 +136,7 @@ def test_slots_when_every_lane_occupant_is_behind_the_truck(ocp3):
     This raised a TypeError (an empty float array in a boolean mask) and the controller fell back to
     braking — the four side collisions of the second stress sweep."""
     beside = _cut_in(-8.0, 14.0, enter=1.0, p=0.6)  # rear 8 m behind the truck's front, slower
-    slots = build_slots(
-        [beside],
-        plan_time=0.0,
-        nodes=ocp3.nodes,
-        ego_x=0.0,
-        ego_v=20.0,
-        n_slots=3,
-        safety_probability=0.2,
-        lead_safe_decel=6.0,
-    )
+    slots = _slots([beside], ocp3.nodes, safety_probability=0.2)
     assert slots.n_used == 0 and slots.dropped == 0
     assert not slots.gap_mask.any() and not slots.safe_mask.any()
 
@@ -165,17 +152,7 @@ def test_short_occupancy_between_nodes_is_not_lost():
 
 def test_safety_flag_and_dropping(ocp3):
     hyps = [_lead(40.0, 20.0, p=0.1 + 0.05 * i, vid=1) for i in range(5)]  # split mass, all < 0.35
-    slots = build_slots(
-        hyps,
-        plan_time=0.0,
-        nodes=ocp3.nodes,
-        ego_x=0.0,
-        ego_v=20.0,
-        n_slots=3,
-        safety_probability=0.5,
-        lead_safe_decel=6.0,
-        current_lane_vehicles=[1],
-    )
+    slots = _slots(hyps, ocp3.nodes, safety_probability=0.5, current_lane_vehicles=[1])
     assert slots.dropped == 2 and slots.n_used == 3
     probs = [u[1] for u in slots.used]
     assert probs == sorted(probs, reverse=True)
