@@ -49,3 +49,4 @@ def test_emergency_decel_by_hand():
     stopped = VehicleState(1, 30.0, 5.55, 1, 0.0)  # a stopped car 30 m ahead: full braking
     assert emergency_decel(ego, [stopped], cfg) == cfg.ego_safe_decel
     assert emergency_decel(ego, [], cfg) == 0.0
+    assert emergency_decel(ego.with_(v=0.0), [stopped], cfg) == 0.0  # standing still: nothing to brake
