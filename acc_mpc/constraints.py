@@ -27,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from acc_mpc.riccati import njit
 from vehicle_models.roles import Hypothesis
 
-__all__ = ["SlotSet", "build_slots", "resample_occupancy"]
+__all__ = ["HypothesisStack", "SlotSet", "build_slots", "resample_occupancy"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,75 +85,134 @@ def resample_occupancy(h: Hypothesis, times: np.ndarray) -> np.ndarray:
     return out
 
 
-def _interp_rows(tq: np.ndarray, t: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """``np.interp(tq, t, f[r])`` for every row ``r`` of ``f`` ``(H, T)`` at once, with NumPy's own
-    arithmetic (``slope·(tq − t[j]) + f[j]``, ``f[j]`` on an exact hit, the end values outside), so
-    the numbers are bit-identical to one ``np.interp`` call per row."""
-    n = t.size
-    j = np.searchsorted(t, tq, side="right") - 1  # t[j] <= tq < t[j+1]; −1 before, n−1 at/after the end
-    inside = (j >= 0) & (j < n - 1)
-    jj = np.clip(j, 0, n - 2) if n > 1 else np.zeros_like(j)
-    if n > 1:
-        slope = (f[:, jj + 1] - f[:, jj]) / (t[jj + 1] - t[jj])
-        out = slope * (tq - t[jj]) + f[:, jj]
-    else:
-        out = np.repeat(f[:, :1], tq.size, axis=1)
-    out = np.where(inside & (t[jj] == tq), f[:, jj], out)
-    out = np.where(j < 0, f[:, :1], out)
-    return np.where(j >= n - 1, f[:, -1:], out)
+@njit(cache=True, nogil=True)
+def _sample_grid(t, xv, slope, occ, cum, times, rows, x_out, v_out, o_out):  # pragma: no cover - compiled
+    """Sample the ``H`` hypotheses of one grid ``t`` ``(T,)`` at ``times`` into ``rows`` of the outputs.
+
+    ``xv`` ``(2H, T)``: positions then speeds; ``slope`` ``(2H, T−1)``: their interval slopes;
+    ``occ`` ``(H, T)`` and ``cum`` ``(H, T+1)``: occupancy and its running count (a zero first).
+    The arithmetic is ``np.interp``'s (``slope·(tq − t[j]) + f[j]``; ``f[j]`` on an exact hit; the end
+    values outside; positions extrapolated at the end speeds) and :func:`resample_occupancy`'s."""
+    n_t = t.size
+    h = occ.shape[0]
+    for k in range(times.size):
+        tq = times[k]
+        j = np.searchsorted(t, tq, side="right") - 1
+        # nearest sample, and the samples strictly inside step k (times[k-1], times[k]]
+        idx = min(max(np.searchsorted(t, tq), 0), n_t - 1)
+        prev = min(max(idx - 1, 0), n_t - 1)
+        nearest = prev if abs(t[prev] - tq) < abs(t[idx] - tq) else idx
+        if k > 0:
+            start = times[k - 1]
+        elif times.size > 1:
+            start = times[0] - (times[1] - times[0])
+        else:
+            start = times[0] - 1.0
+        lo = np.searchsorted(t, start, side="right")
+        hi = j + 1
+        for r in range(h):
+            for part in range(2):
+                f = xv[part * h + r]
+                if j < 0:
+                    val = f[0]
+                elif j >= n_t - 1:
+                    val = f[n_t - 1]
+                elif t[j] == tq:
+                    val = f[j]
+                else:
+                    val = slope[part * h + r, j] * (tq - t[j]) + f[j]
+                if part == 0:
+                    if tq > t[n_t - 1]:
+                        val = f[n_t - 1] + xv[h + r, n_t - 1] * (tq - t[n_t - 1])
+                    elif tq < t[0]:
+                        val = f[0] - xv[h + r, 0] * (t[0] - tq)
+                    x_out[rows[r], k] = val
+                else:
+                    v_out[rows[r], k] = val
+            o_out[rows[r], k] = occ[r, nearest] or (cum[r, hi] - cum[r, lo]) > 0
 
 
-def _sample_on_nodes(hyps: Sequence[Hypothesis], times: np.ndarray) -> tuple[np.ndarray, ...]:
-    """``(x, v, occupancy)``, each ``(len(hyps), len(times))``: ``Trajectory.sample`` and
-    :func:`resample_occupancy` of every hypothesis at ``times``, computed for all hypotheses that
-    share one time grid together (the predictors give every hypothesis of a cycle the same grid) —
-    the same numbers, a few array operations instead of a dozen per hypothesis."""
-    n_t = np.asarray(times).size
-    x_out = np.empty((len(hyps), n_t))
-    v_out = np.empty((len(hyps), n_t))
-    o_out = np.empty((len(hyps), n_t), dtype=bool)
-    groups: dict[tuple[float, float, int], list[int]] = {}
-    for k, h in enumerate(hyps):
-        t = h.trajectory.t
-        groups.setdefault((float(t[0]), float(t[-1]), t.size), []).append(k)
-    for members in groups.values():
-        t = hyps[members[0]].trajectory.t
-        same = [k for k in members if np.array_equal(hyps[k].trajectory.t, t)]
-        for k in members:
-            if k not in same:  # a grid of its own: one at a time
-                h = hyps[k]
-                x_out[k], _, v_out[k] = h.trajectory.sample(times)
-                o_out[k] = resample_occupancy(h, times)
-        xs = np.stack([hyps[k].trajectory.x for k in same])
-        vs = np.stack([hyps[k].trajectory.v for k in same])
-        x = _interp_rows(times, t, xs)
-        after = times > t[-1]
-        before = times < t[0]
-        x = np.where(after, xs[:, -1:] + vs[:, -1:] * (times - t[-1]), x)
-        x_out[same] = np.where(before, xs[:, :1] - vs[:, :1] * (t[0] - times), x)
-        v_out[same] = _interp_rows(times, t, vs)
-        o_out[same] = _occupancy_rows(t, np.stack([hyps[k].in_ego_lane for k in same]), times)
-    return x_out, v_out, o_out
+class _Grid:
+    """The hypotheses of a :class:`HypothesisStack` that share one time grid ``t``: their rows
+    ``rows`` in the stack and what sampling them needs that does not depend on the sample times."""
+
+    def __init__(self, t: np.ndarray, rows: list[int], hyps: Sequence[Hypothesis]) -> None:
+        self.t = np.ascontiguousarray(t, dtype=float)
+        self.rows = np.asarray(rows, dtype=np.int64)
+        xv = np.stack([h.trajectory.x for h in hyps] + [h.trajectory.v for h in hyps])  # (2H, T)
+        self.xv = xv
+        self.slope = (xv[:, 1:] - xv[:, :-1]) / (t[1:] - t[:-1])  # (2H, T-1), empty for T = 1
+        occ = np.stack([h.in_ego_lane for h in hyps])
+        self.occ = occ
+        self.cum = np.concatenate(
+            [np.zeros((occ.shape[0], 1), dtype=np.int64), np.cumsum(occ.astype(np.int64), axis=1)], axis=1
+        )
+
+    def sample(self, times: np.ndarray, x_out: np.ndarray, v_out: np.ndarray, o_out: np.ndarray) -> None:
+        """Write this grid's rows of the stack's samples at ``times``."""
+        _sample_grid(self.t, self.xv, self.slope, self.occ, self.cum, times, self.rows, x_out, v_out, o_out)
 
 
-def _occupancy_rows(t: np.ndarray, occ: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """:func:`resample_occupancy` for the rows of ``occ`` ``(H, T)`` on the common grid ``t``."""
-    idx = np.clip(np.searchsorted(t, times), 0, t.size - 1)
-    prev = np.clip(idx - 1, 0, t.size - 1)
-    nearest = np.where(np.abs(t[prev] - times) < np.abs(t[idx] - times), prev, idx)
-    out = occ[:, nearest].copy()
-    starts = np.concatenate(
-        [[times[0] - (times[1] - times[0]) if times.size > 1 else times[0] - 1.0], times[:-1]]
-    )
-    cum = np.concatenate([np.zeros((occ.shape[0], 1), dtype=int), np.cumsum(occ.astype(int), axis=1)], axis=1)
-    lo = np.searchsorted(t, starts, side="right")
-    hi = np.searchsorted(t, times, side="right")
-    out |= (cum[:, hi] - cum[:, lo]) > 0
-    return out
+class HypothesisStack:
+    """The hypotheses of one prediction that can constrain the truck — those with ``p > 0`` that
+    occupy the ego lane somewhere (any other would give an all-False mask) — stacked once for
+    sampling: what :func:`build_slots` needs of them that does not depend on the plan time.
+
+    A predictor's :class:`~vehicle_models.roles.ScenePrediction` is held for several control cycles
+    (``predict_every``); the MPC keeps its stack while the hypotheses are the same objects
+    (:meth:`same_as`) and samples it at each cycle's new plan time. Sampling gives the numbers of
+    ``Trajectory.sample`` and :func:`resample_occupancy` of each hypothesis exactly (the
+    hypotheses of one grid together: a few array operations instead of a dozen per hypothesis).
+    """
+
+    def __init__(self, hypotheses: Sequence[Hypothesis]) -> None:
+        self.hypotheses = tuple(hypotheses)
+        self.live = [i for i, h in enumerate(self.hypotheses) if h.probability > 0.0 and h.in_ego_lane.any()]
+        live = [self.hypotheses[i] for i in self.live]
+        self.lengths = np.array([h.length for h in live], dtype=float)
+        self.probabilities = [h.probability for h in live]
+        self.vehicle_ids = [h.vehicle_id for h in live]
+        self._grids: list[_Grid] = []
+        self._own: list[int] = []  # rows with a grid of their own: sampled one at a time
+        groups: dict[tuple[float, float, int], list[int]] = {}
+        for k, h in enumerate(live):
+            t = h.trajectory.t
+            groups.setdefault((float(t[0]), float(t[-1]), t.size), []).append(k)
+        for members in groups.values():
+            t = live[members[0]].trajectory.t
+            same = [k for k in members if np.array_equal(live[k].trajectory.t, t)]
+            self._own.extend(k for k in members if k not in same)
+            self._grids.append(_Grid(t, same, [live[k] for k in same]))
+
+    def __len__(self) -> int:
+        return len(self.live)
+
+    def same_as(self, hypotheses: Sequence[Hypothesis]) -> bool:
+        """Whether ``hypotheses`` are this stack's, the same objects in the same order (they are
+        immutable: frozen, read-only arrays)."""
+        return len(hypotheses) == len(self.hypotheses) and all(
+            a is b for a, b in zip(hypotheses, self.hypotheses, strict=True)
+        )
+
+    def sample(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x, v, occupancy)``, each ``(len(self), len(times))``, of the live hypotheses at ``times``."""
+        times = np.asarray(times, dtype=float)
+        n_t = times.size
+        n = len(self.live)
+        x_out = np.empty((n, n_t))
+        v_out = np.empty((n, n_t))
+        o_out = np.empty((n, n_t), dtype=bool)
+        for k in self._own:
+            h = self.hypotheses[self.live[k]]
+            x_out[k], _, v_out[k] = h.trajectory.sample(times)
+            o_out[k] = resample_occupancy(h, times)
+        for grid in self._grids:
+            grid.sample(times, x_out, v_out, o_out)
+        return x_out, v_out, o_out
 
 
 def build_slots(
-    hypotheses: Sequence[Hypothesis],
+    hypotheses: Sequence[Hypothesis] | HypothesisStack,
     *,
     plan_time: float,
     nodes: np.ndarray,
@@ -163,50 +223,44 @@ def build_slots(
     lead_safe_decel: float,
     current_lane_vehicles: Sequence[int] = (),
 ) -> SlotSet:
-    """The slots for ``hypotheses`` on the grid ``plan_time + nodes[1:]`` (nodes ``(N+1,)``, s).
+    """The slots for ``hypotheses`` (or their :class:`HypothesisStack`, kept across the cycles of one
+    prediction) on the grid ``plan_time + nodes[1:]`` (nodes ``(N+1,)``, s).
 
     ``ego_x``, ``ego_v``: the truck's position (m) and speed (m/s) at ``plan_time``;
     ``current_lane_vehicles``: ids of vehicles occupying the ego lane ahead now (their most likely
     hypothesis always gets the safety constraint).
     """
+    stack = hypotheses if isinstance(hypotheses, HypothesisStack) else HypothesisStack(hypotheses)
     n = len(nodes) - 1
-    times = plan_time + np.asarray(nodes[1:], dtype=float)
-    ego_front = ego_x + ego_v * np.asarray(nodes[1:], dtype=float)
     out = SlotSet.empty(n_slots, n)
-    # never in the ego lane: its mask below would be all False, so it is skipped unsampled
-    live = [i for i, h in enumerate(hypotheses) if h.probability > 0.0 and h.in_ego_lane.any()]
-    if not live:
+    if not len(stack):  # nothing ever in the ego lane
         return out
-    x, v, occ = _sample_on_nodes([hypotheses[i] for i in live], times)  # (L, N) each
-    mask = occ & (x > ego_front)
-    ahead = mask.any(axis=1)
-    rows = np.flatnonzero(ahead)
+    tau = np.asarray(nodes[1:], dtype=float)
+    x, v, occ = stack.sample(plan_time + tau)  # (L, N) each
+    mask = occ & (x > ego_x + ego_v * tau)  # ahead of the truck's front (constant-speed estimate)
+    rows = np.flatnonzero(mask.any(axis=1))
     if rows.size == 0:  # in the lane only behind the truck: no lead
         return out
-    lengths = np.array([hypotheses[live[r]].length for r in rows])
-    rear = x[rows] - lengths[:, None] - ego_x
+    probs_all, ids_all = stack.probabilities, stack.vehicle_ids
+    rear = x[rows] - stack.lengths[rows, None] - ego_x
     v = np.maximum(v[rows], 0.0)
     mask = mask[rows]
     nearest = np.min(np.where(mask, rear, np.inf), axis=1)
+    rows_l = rows.tolist()
     best_of: dict[int, tuple[float, int]] = {}
-    for r in range(rows.size):
-        i = live[rows[r]]
-        h = hypotheses[i]
-        if h.vehicle_id not in best_of or h.probability > best_of[h.vehicle_id][0]:
-            best_of[h.vehicle_id] = (h.probability, i)
-    in_lane = set(current_lane_vehicles)
-    most_likely = {best_of[vid][1] for vid in in_lane if vid in best_of}
+    for r in rows_l:
+        vid, p = ids_all[r], probs_all[r]
+        if vid not in best_of or p > best_of[vid][0]:
+            best_of[vid] = (p, r)
+    most_likely = {best_of[vid][1] for vid in set(current_lane_vehicles) if vid in best_of}
     # likeliest first; among equals the nearest (smallest rear position where it occupies the lane)
-    order = sorted(
-        range(rows.size), key=lambda r: (-hypotheses[live[rows[r]]].probability, float(nearest[r]))
-    )
+    order = sorted(range(rows.size), key=lambda r: (-probs_all[rows_l[r]], float(nearest[r])))
     kept, dropped = order[:n_slots], max(0, rows.size - n_slots)
     k = len(kept)
     m = mask[kept]
-    probs = np.array([hypotheses[live[rows[r]]].probability for r in kept])
+    probs = np.array([probs_all[rows_l[r]] for r in kept])
     safety_on = [
-        bool(p >= safety_probability or live[rows[r]] in most_likely)
-        for r, p in zip(kept, probs, strict=True)
+        bool(p >= safety_probability or rows_l[r] in most_likely) for r, p in zip(kept, probs, strict=True)
     ]
     out.rear[:k] = np.where(m, rear[kept], 1e3)
     out.stop[:k] = np.where(m, rear[kept] + v[kept] * v[kept] / (2.0 * lead_safe_decel), 1e3)
@@ -214,8 +268,5 @@ def build_slots(
     out.safe_mask[:k] = m & np.array(safety_on, dtype=bool)[:, None]
     out.weight[:k] = probs
     out.v_end[:k] = v[kept, -1]
-    used = tuple(
-        (hypotheses[live[rows[r]]].vehicle_id, float(p), on)
-        for r, p, on in zip(kept, probs, safety_on, strict=True)
-    )
+    used = tuple((ids_all[rows_l[r]], float(p), on) for r, p, on in zip(kept, probs, safety_on, strict=True))
     return SlotSet(out.rear, out.stop, out.gap_mask, out.safe_mask, out.weight, used, dropped, out.v_end)

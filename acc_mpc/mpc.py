@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from acc_mpc.config import MPCConfig
-from acc_mpc.constraints import SlotSet, build_slots
+from acc_mpc.constraints import HypothesisStack, SlotSet, build_slots
 from acc_mpc.ocp import NX, OCP, A, S, V, discretisation
 from acc_mpc.predictors import oracle_hypotheses, vehicles_in_ego_lane
 from acc_mpc.solvers import SolveResult, make_solver
@@ -144,6 +144,7 @@ class LongitudinalMPC:
         self._prev_time: float | None = None
         self._prev_x0: np.ndarray | None = None
         self.last_plan: Plan | None = None
+        self._stack: HypothesisStack | None = None  # the last hypotheses, stacked (kept while held)
         self._rng = np.random.default_rng(self.config.fault_seed)
         self._forced.clear()
 
@@ -210,8 +211,10 @@ class LongitudinalMPC:
         """``(p, stage_params, slots)`` of ``req``: the NLP parameter vector, the stage matrix."""
         cfg, ocp = self.config, self.ocp
         x0 = np.asarray(req.x0, dtype=float)
+        if self._stack is None or not self._stack.same_as(req.hypotheses):
+            self._stack = HypothesisStack(req.hypotheses)
         slots = build_slots(
-            req.hypotheses,
+            self._stack,
             plan_time=req.plan_time,
             nodes=ocp.nodes,
             ego_x=float(x0[S]),

@@ -1561,6 +1561,25 @@ _game_kernel_py.__qualname__ = _game_kernel_py.__name__ = f"_game_kernel_{_depen
 _game_kernel = njit(cache=True, nogil=True)(_game_kernel_py)
 
 
+def _quantile_linear(values: Sequence[float], q: float) -> float:
+    """``np.quantile(values, q)`` (its default ``"linear"`` method, with NumPy's arithmetic, so the
+    same number) for a short list of floats, without NumPy's per-call overhead; NaN if any is NaN."""
+    s = sorted(float(v) for v in values)
+    if not s or not 0.0 <= q <= 1.0:
+        raise ValueError(f"_quantile_linear: need values and q in [0, 1], got {len(s)} values, q={q!r}")
+    if any(v != v for v in s):
+        return math.nan
+    n = len(s)
+    vi = (n - 1) * q
+    if vi >= n - 1:
+        return s[-1]
+    lo = math.floor(vi)
+    a, b = s[lo], s[lo + 1]
+    g = vi - lo
+    d = b - a
+    return b - d * (1.0 - g) if g >= 0.5 else a + d * g
+
+
 # ------------------------------------------------------------------------------------------------
 # the online predictor
 # ------------------------------------------------------------------------------------------------
@@ -1633,7 +1652,7 @@ class LevelKPredictor:
             while hist and hist[0][0] < now - keep - 1e-9:
                 hist.popleft()
             if observed and len(hist) > 1:
-                recent[i] = float(np.quantile([h[1] for h in hist], dcfg.quantile))
+                recent[i] = _quantile_linear([h[1] for h in hist], dcfg.quantile)
             if lat_w > 0:
                 # the oldest sample within the window: a causal two-point slope over ≈ lat_w seconds
                 t0, y0 = next(((h[0], h[2]) for h in hist if h[0] >= now - lat_w - 1e-9), (now, veh.y))

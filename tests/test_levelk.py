@@ -1,6 +1,7 @@
 """Level-k game (Algorithm 1), quantal response, target prediction (eqs. 3–4), predictor API."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -496,3 +497,15 @@ def test_documented_configuration_is_the_default(tmp_path):
         dataclasses.replace(documented, car_following=default.car_following, maneuver=default.maneuver)
         == default
     )
+
+
+@given(
+    st.lists(st.floats(-50.0, 50.0, allow_nan=False, width=64), min_size=1, max_size=300),
+    st.floats(0.0, 1.0),
+)
+@settings(max_examples=300, deadline=None)
+def test_history_quantile_is_numpys_number(values, q):
+    from prediction.levelk import _quantile_linear
+
+    assert _quantile_linear(values, q) == float(np.quantile(values, q))
+    assert math.isnan(_quantile_linear([*values, math.nan], q))

@@ -206,7 +206,7 @@ def test_a_wrong_prediction_does_not_crash_the_truck():
 
 
 def test_slots_sample_shared_grids_exactly_as_one_hypothesis_at_a_time():
-    from acc_mpc.constraints import _sample_on_nodes, resample_occupancy
+    from acc_mpc.constraints import HypothesisStack, resample_occupancy
     from acc_mpc.predictors import vehicles_in_ego_lane
     from vehicle_models.roles import Hypothesis, Trajectory
     from vehicle_models.scene import lane_overlap
@@ -224,7 +224,10 @@ def test_slots_sample_shared_grids_exactly_as_one_hypothesis_at_a_time():
         times = t0 + rng.uniform(-0.3, 0.3) + np.cumsum(np.geomspace(0.1, 0.5, 20))
         if rng.random() < 0.3:
             times = np.round(times / 0.05) * 0.05  # exact hits on the samples
-        for h, x, v, occ in zip(hyps, *_sample_on_nodes(hyps, times), strict=True):
+        stack = HypothesisStack(hyps)
+        live = [h for h in hyps if h.in_ego_lane.any()]
+        assert [stack.hypotheses[i] for i in stack.live] == live
+        for h, x, v, occ in zip(live, *stack.sample(times), strict=True):
             x_ref, _, v_ref = h.trajectory.sample(times)
             np.testing.assert_array_equal(x, x_ref)
             np.testing.assert_array_equal(v, v_ref)
