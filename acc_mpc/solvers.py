@@ -561,6 +561,7 @@ class SqpRiccati:
         if ocp.smooth_fuel:
             raise ValueError("SqpRiccati needs MPCConfig.fuel_form='epigraph'")
         from acc_mpc import riccati
+        from acc_mpc.codegen import compiled
 
         self._qp = riccati.solve_ocp_qp
         self.ocp = ocp
@@ -578,7 +579,9 @@ class SqpRiccati:
         self._z = np.zeros((4, n), order="F")
         self._pm = np.zeros((nps, n), order="F")
         self._out = np.zeros((ocp.n_stage_out, n), order="F")
-        self._buffer, self._evaluate = ocp.stage_function.buffer()
+        # the stage function as compiled C where a compiler is available (the same numbers: codegen.py)
+        self._stage_fn = compiled(ocp.stage_function)  # kept: the buffer evaluates it
+        self._buffer, self._evaluate = self._stage_fn.buffer()
         self._buffer.set_arg(0, memoryview(self._z.reshape(-1, order="F")))
         self._buffer.set_arg(1, memoryview(self._pm.reshape(-1, order="F")))
         self._buffer.set_res(0, memoryview(self._out.reshape(-1, order="F")))

@@ -1,0 +1,112 @@
+"""CasADi functions compiled to C once and cached: the MPC's per-cycle stage evaluation.
+
+The SQP evaluates its stage function (cost, rows, Jacobians and weights of the N stages: 309 × 20
+outputs) two or three times per control cycle. CasADi's virtual machine takes about 150 µs per
+evaluation; the same function as C code takes about 5 µs. :func:`compiled` generates that code
+(``casadi.CodeGenerator``), compiles it with the system C compiler (``$CC``, else ``cc``) into
+a shared library in a cache folder, loads it (``casadi.external``) and returns it in place of the
+original — the first time about half a second, later a file lookup.
+
+The numbers do not change: the code is compiled without floating-point contraction or fast-math
+(``-O2 -ffp-contract=off``), so every operation rounds as in the virtual machine, and each loaded
+library is checked against the virtual machine on random inputs before it is used (bit for bit;
+any difference and the original function is used, with a warning). Without a C compiler, or if
+anything fails, the original function is returned (a warning says why, once per process): slower,
+never wrong.
+
+Cache folder: ``$LEVELK_ACC_CACHE/casadi``, else ``~/.cache/levelk-acc/casadi``; a library's name is
+the SHA-256 of its C source, the compiler and the flags. ``LEVELK_ACC_CODEGEN=0`` turns compilation
+off (the virtual machine everywhere).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["CFLAGS", "cache_folder", "compiled"]
+
+CFLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+_warned: set[str] = set()
+
+
+def cache_folder() -> Path:
+    """Where compiled functions are kept (``$LEVELK_ACC_CACHE/casadi``, else under ``~/.cache``)."""
+    env = os.environ.get("LEVELK_ACC_CACHE")
+    return (Path(env) if env else Path.home() / ".cache" / "levelk-acc") / "casadi"
+
+
+def _warn(reason: str) -> None:
+    if reason not in _warned:
+        _warned.add(reason)
+        warnings.warn(
+            f"acc_mpc: CasADi stage function not compiled ({reason}); using CasADi's virtual "
+            "machine (the same numbers, about 0.15 ms more per evaluation)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
+
+def _same_numbers(a: ca.Function, b: ca.Function, trials: int = 3) -> bool:
+    """Whether ``a`` and ``b`` give bit-identical outputs on random inputs of ``a``'s shapes."""
+    rng = np.random.default_rng(0)
+    for _ in range(trials):
+        args = [rng.uniform(-3.0, 3.0, size=(a.size1_in(i), a.size2_in(i))) for i in range(a.n_in())]
+        ra, rb = a.call(args), b.call(args)
+        for x, y in zip(ra, rb, strict=True):
+            if not np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True):
+                return False
+    return True
+
+
+def compiled(fn: ca.Function) -> ca.Function:
+    """``fn`` as compiled C code (module docstring), or ``fn`` itself where that is not possible."""
+    if os.environ.get("LEVELK_ACC_CODEGEN", "1").strip() == "0":
+        return fn
+    compiler = shutil.which(os.environ.get("CC", "cc"))
+    if compiler is None:
+        _warn("no C compiler: set $CC or install cc")
+        return fn
+    try:
+        with tempfile.TemporaryDirectory(prefix="levelk-acc-cg-") as tmp:
+            source = Path(tmp) / f"{fn.name()}.c"
+            gen = ca.CodeGenerator(source.name, {"with_header": False})
+            gen.add(fn)
+            gen.generate(tmp + os.sep)
+            code = source.read_bytes()
+            key = hashlib.sha256(code + "\0".join((compiler, *CFLAGS, ca.__version__)).encode()).hexdigest()
+            folder = cache_folder()
+            library = folder / f"{fn.name()}-{key[:24]}.so"
+            if not library.is_file():
+                folder.mkdir(parents=True, exist_ok=True)
+                partial = Path(tmp) / library.name
+                run = subprocess.run(
+                    [compiler, *CFLAGS, str(source), "-o", str(partial)],
+                    capture_output=True,
+                    text=True,
+                    timeout=120,
+                    check=False,
+                )
+                if run.returncode != 0:
+                    _warn(f"{Path(compiler).name} failed: {run.stderr.strip()[:200]}")
+                    return fn
+                # another process may be doing the same: the last complete copy wins, atomically
+                staged = folder / f".{library.name}.{os.getpid()}"
+                shutil.copyfile(partial, staged)
+                os.replace(staged, library)
+        out = ca.external(fn.name(), str(library))
+    except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+        _warn(f"{type(exc).__name__}: {exc}"[:200])
+        return fn
+    if not _same_numbers(fn, out):
+        _warn(f"{library.name} does not reproduce the virtual machine's numbers")
+        return fn
+    return out
