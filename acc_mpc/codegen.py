@@ -48,7 +48,7 @@ def _warn(reason: str) -> None:
     if reason not in _warned:
         _warned.add(reason)
         warnings.warn(
-            f"acc_mpc: CasADi stage function not compiled ({reason}); using CasADi's virtual "
+            f"CasADi stage function not compiled ({reason}); acc_mpc uses CasADi's virtual "
             "machine (the same numbers, about 0.15 ms more per evaluation)",
             RuntimeWarning,
             stacklevel=3,
