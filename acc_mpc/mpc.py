@@ -296,7 +296,7 @@ class LongitudinalMPC:
         if forced is not None:
             return self._fallback(req, slots, forced, None)
         result = self.solver.solve(w0, lam0, p)
-        if not result.success or not np.all(np.isfinite(result.w)):
+        if not result.success or not np.isfinite(result.w).all():
             self._prev_w, self._prev_lam = None, None  # do not warm-start from a failed iterate
             return self._fallback(req, slots, f"solver failed: {result.status}", result)
         w = result.w

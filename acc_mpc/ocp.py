@@ -577,7 +577,7 @@ class OCP:
                 np.asarray(x0, float),
             ]
         )
-        if not np.all(np.isfinite(p)):
+        if not np.isfinite(p).all():
             raise ValueError("OCP: non-finite parameter value(s)")
         return p
 

@@ -571,6 +571,7 @@ class SqpRiccati:
         self.qp_tol = qp_tol
         self.qp_max_iter = qp_max_iter
         self.proximal = proximal
+        self._prox_u, self._prox_x = proximal * np.eye(4), proximal * np.eye(3)  # per-iteration terms
         self.name = "rti-riccati" if max_iter == 1 else "sqp-riccati"
         self.needs_slack_guess = False
         n = ocp.config.n_steps
@@ -660,14 +661,14 @@ class SqpRiccati:
         for it in range(1, self.max_iter + 1):
             out = self._stage_data(xs, u)
             H = np.ascontiguousarray(out[sl["hess"], :].T.reshape(n, 4, 4))
-            H += self.proximal * np.eye(4)
+            H += self._prox_u
             g = np.ascontiguousarray(out[sl["grad"], :].T)
             c0 = np.ascontiguousarray(out[sl["rows"], :].T)
             J = np.ascontiguousarray(out[sl["jac"], :].T.reshape(n, self._m, 4))
             rho = np.ascontiguousarray(out[sl["rho"], :].T)
             big_r = np.ascontiguousarray(out[sl["R"], :].T)
             active = np.ascontiguousarray(out[sl["active"], :].T)
-            HN[:, :] = self.proximal * np.eye(3)
+            HN[:, :] = self._prox_x
             HN[1, 1] += 2.0 * w_term
             gN = np.array([0.0, 2.0 * w_term * (xs[-1, 1] - v_ref), 0.0])
             dz, _dxN, lam, _sigma, qst, qit, _mu = self._qp(
@@ -687,7 +688,7 @@ class SqpRiccati:
                 self.qp_max_iter,
             )
             qp_iters += int(qit)
-            if qst == 2 or not np.all(np.isfinite(dz)):
+            if qst == 2 or not np.isfinite(dz).all():
                 ok, status = False, f"riccati QP: {riccati_status(int(qst))}"
                 break
             u = u + dz[:, 3]

@@ -477,7 +477,7 @@ class LevelKSolution:
         if belief is None:
             return np.full(n, 1.0 / n)
         p = np.asarray(belief, dtype=float).reshape(-1)
-        if p.size != n or not np.all(np.isfinite(p)) or np.any(p < 0) or p.sum() <= 0:
+        if p.size != n or not np.isfinite(p).all() or (p < 0).any() or p.sum() <= 0:
             raise ValueError(f"belief must be {n} non-negative finite numbers, got {belief!r}")
         return p / p.sum()
 

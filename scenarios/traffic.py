@@ -342,7 +342,7 @@ class Traffic:
             self.time = t + dt
             return
         self._apply_events(t, dt)
-        if np.any(self.v0_target != self.v0):  # desired-speed ramps of `speed` events
+        if (self.v0_target != self.v0).any():  # desired-speed ramps of `speed` events
             diff = self.v0_target - self.v0
             self.v0 = self.v0 + np.sign(diff) * np.minimum(np.abs(diff), self.v0_rate * dt)
         if self._has_levelk:

@@ -203,10 +203,10 @@ class TargetPrediction:
         if unknown:
             raise ValueError(f"TargetPrediction: unknown maneuver label(s) {sorted(unknown)}")
         full = {label: float(probs.get(label, 0.0)) for label in MANEUVER_LABELS}
-        values = np.array(list(full.values()))
-        if not np.all(np.isfinite(values)) or np.any(values < -1e-12):
+        values = list(full.values())
+        if not all(math.isfinite(p) and p >= -1e-12 for p in values):
             raise ValueError(f"TargetPrediction[{self.vehicle_id}]: invalid probabilities {full}")
-        total = values.sum()
+        total = sum(values)
         if abs(total - 1.0) > 1e-6:
             raise ValueError(
                 f"TargetPrediction[{self.vehicle_id}]: maneuver probabilities sum to {total}, not 1"
