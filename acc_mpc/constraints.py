@@ -211,6 +211,41 @@ class HypothesisStack:
         return x_out, v_out, o_out
 
 
+@njit(cache=True, nogil=True)
+def _lead_rows(
+    x, v, occ, tau, ego_x, ego_v, lengths, b_lead, rear, stop, mask, v_end, nearest, ahead
+):  # pragma: no cover
+    """Per live hypothesis (rows of the samples ``x, v, occ`` ``(L, N)``) on the nodes ``tau``: where
+    it is a lead (``mask``: in the ego lane and ahead of the truck's front, a constant-speed
+    estimate), its rear ``x − length − ego_x`` and stopped-equivalent rear ``rear + v²/(2·b_lead)``
+    there (1e3 elsewhere; v clipped at 0), its speed at the last node, its nearest rear where it
+    is a lead (+inf if nowhere) and whether it is one anywhere (``ahead``)."""
+    two_b = 2.0 * b_lead
+    for r in range(x.shape[0]):
+        near = np.inf
+        any_lead = False
+        for k in range(x.shape[1]):
+            vk = v[r, k]
+            if vk < 0.0:
+                vk = 0.0
+            lead = occ[r, k] and x[r, k] > ego_x + ego_v * tau[k]
+            mask[r, k] = lead
+            if lead:
+                rr = x[r, k] - lengths[r] - ego_x
+                rear[r, k] = rr
+                stop[r, k] = rr + vk * vk / two_b
+                any_lead = True
+                if rr < near:
+                    near = rr
+            else:
+                rear[r, k] = 1e3
+                stop[r, k] = 1e3
+            if k == x.shape[1] - 1:
+                v_end[r] = vk
+        nearest[r] = near
+        ahead[r] = any_lead
+
+
 def build_slots(
     hypotheses: Sequence[Hypothesis] | HypothesisStack,
     *,
@@ -237,16 +272,20 @@ def build_slots(
         return out
     tau = np.asarray(nodes[1:], dtype=float)
     x, v, occ = stack.sample(plan_time + tau)  # (L, N) each
-    mask = occ & (x > ego_x + ego_v * tau)  # ahead of the truck's front (constant-speed estimate)
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:  # in the lane only behind the truck: no lead
+    n_live = len(stack)
+    rear = np.empty((n_live, n))
+    stop = np.empty((n_live, n))
+    mask = np.empty((n_live, n), dtype=bool)
+    v_end = np.empty(n_live)
+    nearest = np.empty(n_live)
+    ahead = np.empty(n_live, dtype=bool)
+    _lead_rows(
+        x, v, occ, tau, ego_x, ego_v, stack.lengths, lead_safe_decel, rear, stop, mask, v_end, nearest, ahead
+    )
+    rows_l = np.flatnonzero(ahead).tolist()
+    if not rows_l:  # in the lane only behind the truck: no lead
         return out
     probs_all, ids_all = stack.probabilities, stack.vehicle_ids
-    rear = x[rows] - stack.lengths[rows, None] - ego_x
-    v = np.maximum(v[rows], 0.0)
-    mask = mask[rows]
-    nearest = np.min(np.where(mask, rear, np.inf), axis=1)
-    rows_l = rows.tolist()
     best_of: dict[int, tuple[float, int]] = {}
     for r in rows_l:
         vid, p = ids_all[r], probs_all[r]
@@ -254,19 +293,17 @@ def build_slots(
             best_of[vid] = (p, r)
     most_likely = {best_of[vid][1] for vid in set(current_lane_vehicles) if vid in best_of}
     # likeliest first; among equals the nearest (smallest rear position where it occupies the lane)
-    order = sorted(range(rows.size), key=lambda r: (-probs_all[rows_l[r]], float(nearest[r])))
-    kept, dropped = order[:n_slots], max(0, rows.size - n_slots)
+    kept = sorted(rows_l, key=lambda r: (-probs_all[r], float(nearest[r])))[:n_slots]
+    dropped = max(0, len(rows_l) - n_slots)
     k = len(kept)
+    probs = [probs_all[r] for r in kept]
+    safety_on = [bool(p >= safety_probability or r in most_likely) for r, p in zip(kept, probs, strict=True)]
     m = mask[kept]
-    probs = np.array([probs_all[rows_l[r]] for r in kept])
-    safety_on = [
-        bool(p >= safety_probability or rows_l[r] in most_likely) for r, p in zip(kept, probs, strict=True)
-    ]
-    out.rear[:k] = np.where(m, rear[kept], 1e3)
-    out.stop[:k] = np.where(m, rear[kept] + v[kept] * v[kept] / (2.0 * lead_safe_decel), 1e3)
+    out.rear[:k] = rear[kept]
+    out.stop[:k] = stop[kept]
     out.gap_mask[:k] = m
     out.safe_mask[:k] = m & np.array(safety_on, dtype=bool)[:, None]
     out.weight[:k] = probs
-    out.v_end[:k] = v[kept, -1]
-    used = tuple((ids_all[rows_l[r]], float(p), on) for r, p, on in zip(kept, probs, safety_on, strict=True))
+    out.v_end[:k] = v_end[kept]
+    used = tuple((ids_all[r], float(p), on) for r, p, on in zip(kept, probs, safety_on, strict=True))
     return SlotSet(out.rear, out.stop, out.gap_mask, out.safe_mask, out.weight, used, dropped, out.v_end)
