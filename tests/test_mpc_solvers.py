@@ -239,3 +239,36 @@ def test_solve_is_deterministic_and_warm_start_changes_nothing_at_a_fixed_point(
     again = mpc.plan(req)  # warm-started from its own solution, shift 0
     np.testing.assert_allclose(again.commands, first.commands, atol=1e-5)
     assert math.isclose(again.objective, first.objective, rel_tol=1e-8)
+
+
+def test_held_hypotheses_are_stacked_once_and_give_the_slots_of_a_fresh_build():
+    """The MPC keeps a prediction's HypothesisStack while the same hypotheses come back (a held
+    prediction) and samples it at each cycle's plan time: the slots are those of building from the
+    hypotheses afresh, bit for bit; other hypotheses get a new stack."""
+    mpc = LongitudinalMPC(MPCConfig(max_hypotheses=3))
+    held = (_lead(30.0, 18.0), _cut_in(15.0, 17.0, 1.2, 0.4), _cut_in(60.0, 25.0, 9.0, 0.3, vid=3))
+    stacks = []
+    for k in range(4):
+        t = 0.05 * k
+        req = plan_request_from_state(t, 20.0 * t, 20.0, 0.0, 25.0, held, [1])
+        _, _, slots = mpc.parameters(req)
+        stacks.append(mpc._stack)
+        fresh = build_slots(
+            list(held),
+            plan_time=req.plan_time,
+            nodes=mpc.ocp.nodes,
+            ego_x=20.0 * t,
+            ego_v=20.0,
+            n_slots=mpc.ocp.n_slots,
+            safety_probability=mpc.config.safety_probability,
+            lead_safe_decel=mpc.config.lead_safe_decel,
+            current_lane_vehicles=[1],
+        )
+        for name in ("rear", "stop", "gap_mask", "safe_mask", "weight", "v_end"):
+            np.testing.assert_array_equal(getattr(slots, name), getattr(fresh, name))
+        assert slots.used == fresh.used and slots.dropped == fresh.dropped
+    assert all(s is stacks[0] for s in stacks)
+    assert len(stacks[0]) == 2  # the third never occupies the lane within its trajectory's 6 s
+    other = (_lead(30.0, 18.0),)
+    mpc.parameters(plan_request_from_state(0.2, 4.0, 20.0, 0.0, 25.0, other, [1]))
+    assert mpc._stack is not stacks[0] and mpc._stack.same_as(other)
