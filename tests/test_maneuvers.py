@@ -150,3 +150,19 @@ def test_speed_never_negative_and_lateral_bounded(v0, codes):
     assert np.all(res.v >= 0.0)
     assert np.all(np.diff(res.x, axis=1) >= -1e-12)
     assert np.all(np.isfinite(res.y))
+
+
+def test_lane_change_progress_is_the_bisection_of_the_quintic_bit_for_bit():
+    """infer_lane_change's compiled bisection gives the numbers of 40 vectorised halvings on
+    quintic_profile (the form it replaced)."""
+    from vehicle_models.maneuvers import _quintic_progress, quintic_profile
+
+    frac = np.concatenate([np.random.default_rng(3).uniform(0.0, 1.0, 500), [0.0, 1.0, 0.5, 1e-12]])
+    lo, hi = np.zeros_like(frac), np.ones_like(frac)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        below = quintic_profile(mid)[0] < frac
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    out = np.empty_like(frac)
+    _quintic_progress(frac, out)
+    np.testing.assert_array_equal(out, 0.5 * (lo + hi))

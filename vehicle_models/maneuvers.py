@@ -245,6 +245,24 @@ class LaneChangeState:
         return LaneChangeState(tau0=self.tau0[idx], y_from=self.y_from[idx], y_to=self.y_to[idx])
 
 
+@_jit
+def _quintic_progress(frac, out):  # pragma: no cover - compiled
+    """``τ`` with ``s(τ) = frac`` (:func:`quintic_profile`'s ``s``, the same arithmetic) by bisection on
+    the monotone quintic, 40 halvings (2^-40 in τ), element by element into ``out``."""
+    for i in range(frac.size):
+        f = frac[i]
+        lo = 0.0
+        hi = 1.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)  # in [0, 1]: quintic_profile's clip leaves it as it is
+            t2 = mid * mid
+            if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < f:
+                lo = mid
+            else:
+                hi = mid
+        out[i] = 0.5 * (lo + hi)
+
+
 def infer_lane_change(
     y: ArrayLike, vy: ArrayLike, road: Road, min_lateral_speed: float = 0.25
 ) -> LaneChangeState:
@@ -275,15 +293,8 @@ def infer_lane_change(
     y_from = (from_idx + 0.5) * w
     y_to = (to_idx + 0.5) * w
     frac = np.clip((y - y_from) / np.where(valid, y_to - y_from, 1.0), 0.0, 1.0)
-    lo = np.zeros_like(frac)
-    hi = np.ones_like(frac)
-    for _ in range(40):  # bisection on the monotone quintic: 2^-40 in τ
-        mid = 0.5 * (lo + hi)
-        s, _ = quintic_profile(mid)
-        below_target = s < frac
-        lo = np.where(below_target, mid, lo)
-        hi = np.where(below_target, hi, mid)
-    tau0 = 0.5 * (lo + hi)
+    tau0 = np.empty_like(frac)
+    _quintic_progress(frac, tau0)
     valid &= tau0 < 1.0 - 1e-9
     nan = np.full(y.shape, np.nan)
     return LaneChangeState(
