@@ -12,7 +12,8 @@ wall time of the controller, of its MPC solve (as the solver reports it) and of 
 simulation (p50/p99/mean ms; the real-time factor follows the means); and per *prediction* — the
 cycles on which the predictor ran (every ``predict_every``-th) — its time and the level-k
 predictor's share of it (``levelk_ms_*``, timed around its ``predict`` for this benchmark only), plus
-the number of level-k games per prediction.
+the number of level-k games per prediction, and the MPC's SQP iterations per cycle and interior-point
+iterations per QP (from each command's ``info``).
 
 ``python -m scenarios.bench [--cycles N] [--seed S] [--predict-every N] [--levelk-scope all|ego-game]``
 runs the same benchmark with other ``mpc-levelk`` options (docs/performance.md uses it to measure
@@ -129,6 +130,19 @@ def bench_sim(
             return out
 
         levelk.predict = count_games
+    sqp_iters: list[float] = []
+    qp_iters: list[float] = []
+    step = controller.step
+
+    def count_iterations(obs):
+        cmd = step(obs)
+        info = getattr(cmd, "info", None) or {}
+        if "iterations" in info:
+            sqp_iters.append(info["iterations"])
+            qp_iters.append(info.get("qp_iterations", math.nan))
+        return cmd
+
+    controller.step = count_iterations
     scenario = bench_scenario(cycles * dt, seed)
     load_start = os.getloadavg()
     t0, c0 = time.perf_counter(), time.thread_time()
@@ -175,6 +189,10 @@ def bench_sim(
         "levelk_ms_p99": lk["p99"],
         "levelk_ms_mean": lk["mean"],
         "levelk_games_per_prediction": round(float(np.mean(games)), 2) if games else math.nan,
+        "sqp_iterations_per_cycle": round(float(np.mean(sqp_iters)), 2) if sqp_iters else math.nan,
+        "qp_iterations_per_sqp_iteration": round(float(np.nansum(qp_iters) / np.sum(sqp_iters)), 1)
+        if sqp_iters
+        else math.nan,
         "simulation_ms_per_cycle": round(other_ms, 3),
         "fallbacks": int(np.count_nonzero(s["fallback"])),
         "single_threaded": True,

@@ -71,6 +71,9 @@ def test_bench_sim_reports_the_realtime_factor():
     assert out["realtime_factor"] > 0 and out["simulated_s"] == pytest.approx(1.5)
     for key in ("solve_ms_p50", "predict_ms_p99", "simulation_ms_per_cycle", "meets_target"):
         assert key in out
+    # the default SQP: 1..3 iterations per cycle (MPCConfig.max_iter), each an interior-point QP
+    assert 1.0 <= out["sqp_iterations_per_cycle"] <= 3.0
+    assert 1.0 <= out["qp_iterations_per_sqp_iteration"] <= 60.0
 
 
 def test_set_options_are_parsed_as_toml_values_and_checked_up_front():
