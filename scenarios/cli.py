@@ -558,6 +558,23 @@ def _run_study(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
+# fingerprint: has a change altered the closed loop's numbers? (library: scenarios.fingerprint)
+# ------------------------------------------------------------------------------------------------
+def _add_fingerprint(sub: argparse._SubParsersAction) -> None:
+    from scenarios import fingerprint
+
+    p = sub.add_parser(
+        "fingerprint",
+        help="hash the closed loop's series of 39 short runs; --compare tells whether a change altered them",
+        description=fingerprint.__doc__.split("\n\n")[0] + " Runs the default suite and the bench "
+        "scenario under mpc-cv, mpc-levelk and mpc-oracle and writes one SHA-256 per run; with "
+        "--compare, exit status 1 when any run differs.",
+    )
+    fingerprint.add_arguments(p)
+    p.set_defaults(func=fingerprint.run)
+
+
+# ------------------------------------------------------------------------------------------------
 COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_truck,
     _add_bench,
@@ -570,6 +587,7 @@ COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_audit,
     _add_stress,
     _add_study,
+    _add_fingerprint,
 ]
 
 

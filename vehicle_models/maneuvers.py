@@ -293,8 +293,8 @@ def infer_lane_change(
     y_from = (from_idx + 0.5) * w
     y_to = (to_idx + 0.5) * w
     frac = np.clip((y - y_from) / np.where(valid, y_to - y_from, 1.0), 0.0, 1.0)
-    tau0 = np.empty_like(frac)
-    _quintic_progress(frac, tau0)
+    tau0 = np.empty(frac.shape)
+    _quintic_progress(np.ascontiguousarray(frac).reshape(-1), tau0.reshape(-1))  # any shape, element-wise
     valid &= tau0 < 1.0 - 1e-9
     nan = np.full(y.shape, np.nan)
     return LaneChangeState(
