@@ -67,6 +67,26 @@ def _same_numbers(a: ca.Function, b: ca.Function, trials: int = 3) -> bool:
     return True
 
 
+def _build(compiler: str, source: Path, library: Path) -> str | None:
+    """Compile ``source`` into ``library`` (atomically: another process may be building the same);
+    the compiler's complaint if it fails, else ``None``."""
+    library.parent.mkdir(parents=True, exist_ok=True)
+    partial = source.with_suffix(".so")
+    run = subprocess.run(
+        [compiler, *CFLAGS, str(source), "-o", str(partial)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    if run.returncode != 0:
+        return f"{Path(compiler).name} failed: {run.stderr.strip()[:200]}"
+    staged = library.parent / f".{library.name}.{os.getpid()}"
+    shutil.copyfile(partial, staged)
+    os.replace(staged, library)  # the last complete copy wins
+    return None
+
+
 def compiled(fn: ca.Function) -> ca.Function:
     """``fn`` as compiled C code (module docstring), or ``fn`` itself where that is not possible."""
     if os.environ.get("LEVELK_ACC_CODEGEN", "1").strip() == "0":
@@ -81,28 +101,23 @@ def compiled(fn: ca.Function) -> ca.Function:
             gen = ca.CodeGenerator(source.name, {"with_header": False})
             gen.add(fn)
             gen.generate(tmp + os.sep)
-            code = source.read_bytes()
-            key = hashlib.sha256(code + "\0".join((compiler, *CFLAGS, ca.__version__)).encode()).hexdigest()
-            folder = cache_folder()
-            library = folder / f"{fn.name()}-{key[:24]}.so"
-            if not library.is_file():
-                folder.mkdir(parents=True, exist_ok=True)
-                partial = Path(tmp) / library.name
-                run = subprocess.run(
-                    [compiler, *CFLAGS, str(source), "-o", str(partial)],
-                    capture_output=True,
-                    text=True,
-                    timeout=120,
-                    check=False,
-                )
-                if run.returncode != 0:
-                    _warn(f"{Path(compiler).name} failed: {run.stderr.strip()[:200]}")
-                    return fn
-                # another process may be doing the same: the last complete copy wins, atomically
-                staged = folder / f".{library.name}.{os.getpid()}"
-                shutil.copyfile(partial, staged)
-                os.replace(staged, library)
-        out = ca.external(fn.name(), str(library))
+            key = hashlib.sha256(
+                source.read_bytes() + "\0".join((compiler, *CFLAGS, ca.__version__)).encode()
+            ).hexdigest()
+            library = cache_folder() / f"{fn.name()}-{key[:24]}.so"
+            for attempt in range(2):
+                if not library.is_file():
+                    failure = _build(compiler, source, library)
+                    if failure is not None:
+                        _warn(failure)
+                        return fn
+                try:
+                    out = ca.external(fn.name(), str(library))
+                    break
+                except RuntimeError:
+                    if attempt:
+                        raise
+                    library.unlink(missing_ok=True)  # unloadable (damaged?): build it again, once
     except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
         _warn(f"{type(exc).__name__}: {exc}"[:200])
         return fn

@@ -63,3 +63,15 @@ def test_a_library_that_changes_the_numbers_is_not_used(cache, monkeypatch):
     monkeypatch.setattr(codegen, "_same_numbers", lambda a, b, trials=3: False)
     with pytest.warns(RuntimeWarning, match="does not reproduce"):
         assert codegen.compiled(fn) is fn
+
+
+@needs_cc
+def test_a_damaged_cached_library_is_built_again(cache):
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("probe2", [x], [x * x + 1.0])
+    assert codegen.compiled(fn).is_a("External")
+    (library,) = cache.glob("probe2-*.so")
+    library.write_bytes(b"not a shared object")
+    again = codegen.compiled(fn)
+    assert again.is_a("External") and library.stat().st_size > 100
+    np.testing.assert_array_equal(np.asarray(again([1.5, -2.0])), np.asarray(fn([1.5, -2.0])))
