@@ -129,15 +129,31 @@ def _riccati_solve(A, B, Hux, Huu, qt, qN, dz, dxN):
 
 
 @njit(cache=True, nogil=True)
-def _max_step(x, dx, act, frac):
+def _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac):
+    """The largest step in (0, 1] keeping ``frac`` of each active slack and multiplier positive
+    (``t, λ`` of every active row, ``σ, ν`` of the soft ones): one pass over the rows."""
     alpha = 1.0
-    n, m = x.shape
+    n, m = t.shape
     for k in range(n):
         for j in range(m):
-            if act[k, j] and dx[k, j] < 0.0:
-                a = -frac * x[k, j] / dx[k, j]
-                if a < alpha:
-                    alpha = a
+            if act[k, j]:
+                if dt[k, j] < 0.0:
+                    a = -frac * t[k, j] / dt[k, j]
+                    if a < alpha:
+                        alpha = a
+                if dlam[k, j] < 0.0:
+                    a = -frac * lam[k, j] / dlam[k, j]
+                    if a < alpha:
+                        alpha = a
+                if sft[k, j]:
+                    if ds[k, j] < 0.0:
+                        a = -frac * s[k, j] / ds[k, j]
+                        if a < alpha:
+                            alpha = a
+                    if dnu[k, j] < 0.0:
+                        a = -frac * nu[k, j] / dnu[k, j]
+                        if a < alpha:
+                            alpha = a
     return alpha
 
 
@@ -200,6 +216,8 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
     dnu = np.zeros((n, m))
     r_lam = np.zeros((n, m))
     r_nu = np.zeros((n, m))
+    es_a = np.zeros((n, m))
+    bt_a = np.zeros((n, m))
     gN_cur = np.empty(3)
     dz_good = np.zeros((n, 4))
     dxN_good = np.zeros(3)
@@ -292,7 +310,11 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
         alpha = 0.0
         sigma_mu = 0.0
         for phase in range(2):
+            # right-hand sides: each row's complementarity residuals (affine, then corrected), the
+            # eliminated slack terms e_s and b_t (kept for the step below), and the stage gradients
             for k in range(n):
+                for i in range(4):
+                    qt[k, i] = grad[k, i]
                 for j in range(m):
                     if not act[k, j]:
                         continue
@@ -303,17 +325,13 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                         r_lam[k, j] = lam[k, j] * t[k, j] + dlam[k, j] * dt[k, j] - sigma_mu
                         if sft[k, j]:
                             r_nu[k, j] = nu[k, j] * s[k, j] + dnu[k, j] * ds[k, j] - sigma_mu
-            for k in range(n):
-                for i in range(4):
-                    qt[k, i] = grad[k, i]
-                for j in range(m):
-                    if not act[k, j]:
-                        continue
                     if sft[k, j]:
                         e_s = Ds[k, j] * (-r_s[k, j] - r_nu[k, j] / s[k, j])
                     else:
                         e_s = 0.0
                     bt = -r_t[k, j] - e_s - r_lam[k, j] / lam[k, j]
+                    es_a[k, j] = e_s
+                    bt_a[k, j] = bt
                     wb = Om[k, j] * bt
                     for i in range(4):
                         qt[k, i] -= wb * J[k, j, i]
@@ -325,12 +343,8 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                     dphi = 0.0
                     for r in range(4):
                         dphi += J[k, j, r] * d_z[k, r]
-                    if sft[k, j]:
-                        e_s = Ds[k, j] * (-r_s[k, j] - r_nu[k, j] / s[k, j])
-                    else:
-                        e_s = 0.0
-                    bt = -r_t[k, j] - e_s - r_lam[k, j] / lam[k, j]
-                    dlam[k, j] = Om[k, j] * (bt - dphi)
+                    e_s = es_a[k, j]
+                    dlam[k, j] = Om[k, j] * (bt_a[k, j] - dphi)
                     dt[k, j] = (-r_lam[k, j] - t[k, j] * dlam[k, j]) / lam[k, j]
                     if sft[k, j]:
                         ds[k, j] = Ds[k, j] * dlam[k, j] + e_s
@@ -339,12 +353,7 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                         ds[k, j] = 0.0
                         dnu[k, j] = 0.0
             frac = 1.0 if phase == 0 else 0.995
-            alpha = min(
-                _max_step(t, dt, act, frac),
-                _max_step(lam, dlam, act, frac),
-                _max_step(s, ds, sft, frac),
-                _max_step(nu, dnu, sft, frac),
-            )
+            alpha = _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac)
             if phase == 0:
                 mu_aff = 0.0
                 for k in range(n):
