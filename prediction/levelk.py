@@ -796,7 +796,9 @@ def solve_levels(
     ps = build_policies(cfg.policies, cfg.horizon)
     n_pol = len(ps)
     T = cfg.n_steps
-    if cfg.desired_speed.mode is DesiredSpeedMode.OBSERVED:
+    if desired_speed and all(vid in desired_speed for vid in scene.ids):
+        v_des = np.empty(m)  # every vehicle's is given (the online predictor's case): no estimate needed
+    elif cfg.desired_speed.mode is DesiredSpeedMode.OBSERVED:
         v_des = observed_desired_speeds(arr.x, arr.lane, arr.v, cfg.desired_speed)
     else:
         v_des = desired_speeds(arr.v, road, cfg.reward, arr.lane)
