@@ -1,4 +1,4 @@
-"""From predicted hypotheses to the MPC's constraint slots (parameter values, NumPy only).
+"""From predicted hypotheses to the MPC's constraint slots (parameter values; NumPy and numba).
 
 Each hypothesis h — a trajectory of a vehicle that is, or may become, the truck's lead, with
 probability p_h and the occupancy of the ego lane ``in_ego_lane`` computed by the predictor — becomes
@@ -18,6 +18,11 @@ k = 1..N:
 
 When there are more hypotheses than slots, those that never occupy the lane ahead are dropped
 first, then the least likely (ties: the farther). The count dropped is reported.
+
+A prediction is held for several control cycles (``predict_every``): :class:`HypothesisStack` stacks
+its hypotheses once and the MPC keeps it while the same hypotheses come back, so each cycle only
+samples the stack at its new plan time (two numba kernels, NumPy's arithmetic: the same numbers as
+``Trajectory.sample`` and :func:`resample_occupancy` of each hypothesis).
 """
 
 from __future__ import annotations
