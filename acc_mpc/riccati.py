@@ -128,6 +128,16 @@ def _riccati_solve(A, B, Hux, Huu, qt, qN, dz, dxN):
     dxN[2] = x2
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _ratio(x, dx, frac, alpha):
+    """``alpha``, or the step at which ``x + step·dx`` keeps only ``1 − frac`` of ``x`` if smaller."""
+    if dx < 0.0:
+        a = -frac * x / dx
+        if a < alpha:
+            return a
+    return alpha
+
+
 @njit(cache=True, nogil=True)
 def _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac):
     """The largest step in (0, 1] keeping ``frac`` of each active slack and multiplier positive
@@ -137,23 +147,11 @@ def _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac):
     for k in range(n):
         for j in range(m):
             if act[k, j]:
-                if dt[k, j] < 0.0:
-                    a = -frac * t[k, j] / dt[k, j]
-                    if a < alpha:
-                        alpha = a
-                if dlam[k, j] < 0.0:
-                    a = -frac * lam[k, j] / dlam[k, j]
-                    if a < alpha:
-                        alpha = a
+                alpha = _ratio(t[k, j], dt[k, j], frac, alpha)
+                alpha = _ratio(lam[k, j], dlam[k, j], frac, alpha)
                 if sft[k, j]:
-                    if ds[k, j] < 0.0:
-                        a = -frac * s[k, j] / ds[k, j]
-                        if a < alpha:
-                            alpha = a
-                    if dnu[k, j] < 0.0:
-                        a = -frac * nu[k, j] / dnu[k, j]
-                        if a < alpha:
-                            alpha = a
+                    alpha = _ratio(s[k, j], ds[k, j], frac, alpha)
+                    alpha = _ratio(nu[k, j], dnu[k, j], frac, alpha)
     return alpha
 
 

@@ -272,6 +272,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _command_line() -> str:
+    """The command as typed (``levelk-acc …``), for the provenance of what it writes."""
+    return "levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else ""
+
+
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
     """A kill (or a batch scheduler's SIGTERM) stops an evaluation or a sweep as Ctrl-C does: the
@@ -342,8 +347,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
     try:
         with _sigterm_as_interrupt():
-            command = "levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else ""
-            result = evaluate_command(args, command=command)
+            result = evaluate_command(args, command=_command_line())
     except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
         raise UserError(str(exc)) from None
     print(summary_table_markdown(result.summary))
@@ -493,8 +497,7 @@ def _run_stress(args: argparse.Namespace) -> int:
 
     try:
         with _sigterm_as_interrupt():
-            command = "levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else ""
-            result = stress_command(args, command=command)
+            result = stress_command(args, command=_command_line())
     except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
         raise UserError(str(exc)) from None
     print(table_markdown(result.table))
@@ -551,7 +554,7 @@ def _run_study(args: argparse.Namespace) -> int:
             model=args.model,
             train_data=args.train_data,
             train_time_range=_time_range(args.train_time_range),
-            command="levelk-acc " + " ".join(sys.argv[1:]) if sys.argv else "",
+            command=_command_line(),
         )
     )
     return 0
