@@ -2,7 +2,8 @@
 
 ``levelk-acc bench mpc`` calls :func:`run`: p50/p99 solve time (ms) over a few hundred closed-loop
 cycles for the default solver and for ipopt, with 1, 3 and 8 prediction hypotheses, and the
-objective's relative difference between them on the same problems, as JSON.
+objective's relative difference between them on the same problems, and the SQP's stage function
+evaluated compiled and in CasADi's virtual machine (:func:`stage_function_timing`), as JSON.
 
 How the problems are made: the truck (TruckPlant) follows a lead whose speed oscillates while two
 neighbours change into its lane (acc_mpc/harness.py); a scripted predictor gives, every cycle, the
@@ -224,6 +225,38 @@ def _machine() -> dict[str, object]:
     }
 
 
+def stage_function_timing(evaluations: int = 2000, seed: int = 0) -> dict[str, object]:
+    """One evaluation of the SQP's stage function (the 20 stages' cost, rows, Jacobians and weights)
+    through the buffer interface, as the solver calls it: the median µs compiled to C
+    (:mod:`acc_mpc.codegen`) and in CasADi's virtual machine, on the same random inputs, and whether
+    the two outputs are the same bit for bit. ``compiled`` is False where no compiler was usable
+    (both figures are then the virtual machine's)."""
+    from acc_mpc.codegen import compiled
+
+    fn = LongitudinalMPC().ocp.stage_function
+    fast = compiled(fn)
+    rng = np.random.default_rng(seed)
+    z = np.asfortranarray(rng.normal(0.0, 5.0, size=(fn.size1_in(0), fn.size2_in(0))))
+    p = np.asfortranarray(rng.uniform(-2.0, 30.0, size=(fn.size1_in(1), fn.size2_in(1))))
+    figures: dict[str, object] = {"evaluations": int(evaluations), "compiled": fast is not fn}
+    outputs = []
+    for name, f in (("compiled", fast), ("virtual_machine", fn)):
+        out = np.zeros((f.size1_out(0), f.size2_out(0)), order="F")
+        buffer, evaluate = f.buffer()
+        buffer.set_arg(0, memoryview(z.reshape(-1, order="F")))
+        buffer.set_arg(1, memoryview(p.reshape(-1, order="F")))
+        buffer.set_res(0, memoryview(out.reshape(-1, order="F")))
+        times = np.empty(evaluations)
+        for i in range(evaluations):
+            t0 = time.perf_counter()
+            evaluate()
+            times[i] = time.perf_counter() - t0
+        figures[f"{name}_us_p50"] = round(float(np.median(times)) * 1e6, 2)
+        outputs.append(out)
+    figures["same_numbers"] = bool(np.array_equal(outputs[0], outputs[1], equal_nan=True))
+    return figures
+
+
 def run(args: argparse.Namespace | None = None) -> dict[str, object]:
     """The ``levelk-acc bench mpc`` figures (see the module docstring)."""
     cycles = getattr(args, "cycles", None) or (60 if getattr(args, "quick", False) else 300)
@@ -263,6 +296,7 @@ def run(args: argparse.Namespace | None = None) -> dict[str, object]:
         "grid": {"n_steps": cfg.n_steps, "first_step_s": cfg.first_step, "horizon_s": cfg.horizon},
         "max_hypothesis_slots": cfg.max_hypotheses,
         "cases": cases,
+        "stage_function": stage_function_timing(),
         "target": TARGET,
         "meets_target": bool(meets),
         "machine": _machine(),

@@ -1,11 +1,12 @@
 """CasADi functions compiled to C once and cached: the MPC's per-cycle stage evaluation.
 
 The SQP evaluates its stage function (cost, rows, Jacobians and weights of the N stages: 309 × 20
-outputs) two or three times per control cycle. CasADi's virtual machine takes about 150 µs per
-evaluation; the same function as C code takes about 5 µs. :func:`compiled` generates that code
+outputs) two or three times per control cycle. CasADi's virtual machine takes over a hundred µs
+per evaluation, the same function as C code a few (``levelk-acc bench mpc`` prints both, under
+``stage_function``). :func:`compiled` generates that code
 (``casadi.CodeGenerator``), compiles it with the system C compiler (``$CC``, else ``cc``) into
 a shared library in a cache folder, loads it (``casadi.external``) and returns it in place of the
-original — the first time about half a second, later a file lookup.
+original — the first time a compiler run (about a second), later a file lookup.
 
 The numbers do not change: the code is compiled without floating-point contraction or fast-math
 (``-O2 -ffp-contract=off``), so every operation rounds as in the virtual machine, and each loaded
@@ -49,7 +50,7 @@ def _warn(reason: str) -> None:
         _warned.add(reason)
         warnings.warn(
             f"CasADi stage function not compiled ({reason}); acc_mpc uses CasADi's virtual "
-            "machine (the same numbers, about 0.15 ms more per evaluation)",
+            "machine (the same numbers, slower)",
             RuntimeWarning,
             stacklevel=3,
         )

@@ -75,3 +75,12 @@ def test_a_damaged_cached_library_is_built_again(cache):
     again = codegen.compiled(fn)
     assert again.is_a("External") and library.stat().st_size > 100
     np.testing.assert_array_equal(np.asarray(again([1.5, -2.0])), np.asarray(fn([1.5, -2.0])))
+
+
+def test_bench_mpc_times_the_stage_function_both_ways(cache):
+    from acc_mpc.bench import stage_function_timing
+
+    fig = stage_function_timing(evaluations=30)
+    assert fig["same_numbers"] is True and fig["evaluations"] == 30
+    assert fig["compiled_us_p50"] > 0 and fig["virtual_machine_us_p50"] > 0
+    assert fig["compiled"] is (shutil.which(os.environ.get("CC", "cc")) is not None)
