@@ -935,9 +935,15 @@ def _int_params(cfg: LevelKConfig, road, n_levels: int, steps_per_dec: int, n_st
             int(cfg.reward.normalise),
             int(cfg.labelling is Labelling.OUTCOME),
             int(cfg.maneuver.chain_lane_changes),
+            int(_REUSE_FIXED_POINT),
         ],
         dtype=np.int64,
     )
+
+
+# a level whose tracks are those of the level below is copied, not recomputed (the same numbers:
+# tests/test_levelk.py switches this off to compare)
+_REUSE_FIXED_POINT = True
 
 
 def _float_params(cfg: LevelKConfig, road) -> np.ndarray:
@@ -1208,6 +1214,12 @@ def predict_scene(
 # ------------------------------------------------------------------------------------------------
 # compiled game
 # ------------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True, inline="always")
+def _same_float(a, b):  # pragma: no cover - compiled
+    """``a`` and ``b`` are the same number, zeros' signs included (NaN is never the same)."""
+    return a == b and (a != 0.0 or math.copysign(1.0, a) == math.copysign(1.0, b))
+
+
 def _game_kernel_py(
     veh,
     owner,
@@ -1253,6 +1265,7 @@ def _game_kernel_py(
     normalise = iparams[6] != 0
     by_outcome = iparams[7] != 0
     chain = iparams[8] != 0
+    reuse = iparams[9] != 0
     dt = fparams[0]
     c1 = fparams[1]
     c2 = fparams[2]
@@ -1346,12 +1359,35 @@ def _game_kernel_py(
             ov[:, :] = KV
             olane[:, :] = KL
         else:
+            same = True
             for i in range(m):
                 b = best[lev - 1, i]
-                ox[i, :] = X[lev - 1, b]
-                oy[i, :] = Y[lev - 1, b]
-                ov[i, :] = V[lev - 1, b]
-                olane[i, :] = LN[lev - 1, b]
+                for s in range(nt):
+                    if same and not (
+                        _same_float(X[lev - 1, b, s], ox[i, s])
+                        and _same_float(Y[lev - 1, b, s], oy[i, s])
+                        and _same_float(V[lev - 1, b, s], ov[i, s])
+                        and LN[lev - 1, b, s] == olane[i, s]
+                    ):
+                        same = False
+                    ox[i, s] = X[lev - 1, b, s]
+                    oy[i, s] = Y[lev - 1, b, s]
+                    ov[i, s] = V[lev - 1, b, s]
+                    olane[i, s] = LN[lev - 1, b, s]
+            if same and reuse:
+                # every track is bit for bit the one level k−1 played against (the best responses
+                # reproduce the tracks: a fixed point, common above level 1): its rollouts, values,
+                # labels and responses are those of level k−1, since nothing else depends on the level
+                X[lev] = X[lev - 1]
+                Y[lev] = Y[lev - 1]
+                V[lev] = V[lev - 1]
+                LN[lev] = LN[lev - 1]
+                values[lev] = values[lev - 1]
+                labels[lev] = labels[lev - 1]
+                probs[lev] = probs[lev - 1]
+                man_probs[lev] = man_probs[lev - 1]
+                best[lev] = best[lev - 1]
+                continue
         Xl = X[lev]
         Yl = Y[lev]
         Vl = V[lev]

@@ -205,6 +205,50 @@ def test_deterministic():
             )
 
 
+def _tracks_repeat(sol, level):
+    """Whether the tracks ``level`` plays against are exactly those ``level − 1`` played against."""
+
+    def tracks(k):
+        if k == 0:
+            return sol.keep_x, sol.keep_y, sol.keep_v
+        b = sol.best[k - 1]
+        return sol.x[k - 1][b], sol.y[k - 1][b], sol.v[k - 1][b]
+
+    return all(np.array_equal(a, b) for a, b in zip(tracks(level), tracks(level - 1), strict=True))
+
+
+@settings(max_examples=30, deadline=None)
+@given(scene=random_scenes(max_vehicles=5))
+def test_fixed_point_levels_are_copied_with_the_same_numbers(scene):
+    """A level whose tracks repeat the level below is copied, not recomputed: the solution is the one
+    computed level by level, bit for bit."""
+    import prediction.levelk as lk
+
+    cfg = dataclasses.replace(CFG, levels=3)
+    fast = solve_levels(scene, cfg)
+    lk._REUSE_FIXED_POINT = False
+    try:
+        slow = solve_levels(scene, cfg)
+    finally:
+        lk._REUSE_FIXED_POINT = True
+    names = ("x", "y", "v", "lane", "values", "probabilities", "labels", "maneuver_probabilities", "best")
+    for name in names:
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
+
+
+def test_fixed_point_levels_occur():
+    """The copy above is exercised: with a free adjacent lane, and with two vehicles far apart, levels
+    2 and 3 play against the tracks of level 1 (in the seed's scene, where A and B interact, no level
+    repeats)."""
+    road = Road(3, lane_width=W, speed_limit=30.0)
+    apart = Scene(0.0, road, (car(1, 0.0, 0, 25.0), car(2, 300.0, 2, 25.0)))
+    for sc in (slow_leader_scene(False), apart):
+        sol = solve_levels(sc, dataclasses.replace(CFG, levels=3))
+        assert [_tracks_repeat(sol, k) for k in (1, 2, 3)] == [False, True, True]
+    sol = solve_levels(two_car_scene(), dataclasses.replace(CFG, levels=3))
+    assert not any(_tracks_repeat(sol, k) for k in (1, 2, 3))
+
+
 # ------------------------------------------------------------------------------------------------
 # Algorithm 1 against an independent computation with the public rollout and reward
 # ------------------------------------------------------------------------------------------------
