@@ -100,7 +100,7 @@ from vehicle_models.maneuvers import (
     CarFollowingParams,
     LaneChangeState,
     ManeuverParams,
-    infer_lane_change,
+    lane_change_kernel,
     rollout_kernel,
 )
 from vehicle_models.roles import (
@@ -794,7 +794,6 @@ def solve_levels(
     road = scene.road
     arr = scene.arrays()
     ps = build_policies(cfg.policies, cfg.horizon)
-    n_pol = len(ps)
     T = cfg.n_steps
     if desired_speed and all(vid in desired_speed for vid in scene.ids):
         v_des = np.empty(m)  # every vehicle's is given (the online predictor's case): no estimate needed
@@ -813,41 +812,21 @@ def solve_levels(
         for vid, vy_i in lateral_speed.items():
             if vid in scene and math.isfinite(vy_i):
                 vy[scene.index_of(vid)] = float(vy_i)
-    if cfg.lane_change_offset > 0:
-        # a lane change in progress must also have moved the vehicle off its lane centre toward the
-        # marking it crosses (lateral noise of recorded positions alone does not)
-        off = arr.y - (np.floor(arr.y / road.lane_width) + 0.5) * road.lane_width
-        vy = np.where(np.sign(vy) * off >= cfg.lane_change_offset, vy, 0.0)
-    lc = infer_lane_change(arr.y, vy, road, cfg.lane_change_speed)
-    # measured accelerations, clipped to the comfort range the rollouts use (noisy data has spikes)
-    a_init = np.clip(arr.a, -cfg.car_following.max_decel, cfg.car_following.max_accel)
     steps_per_dec = int(round(cfg.policies.decision_dt / cfg.dt))
-    # candidate policies per vehicle: prune lane changes into lanes the road does not have, and give
-    # a non-playing ego the single "no action" policy
-    lane0 = np.floor(arr.y / road.lane_width).astype(int)
-    allowed = np.ones((m, n_pol), dtype=bool)
-    if cfg.policies.prune_off_road:
-        # lanes each policy moves to each side: repeated decisions chain only with chain_lane_changes
-        cap = 2 if cfg.maneuver.chain_lane_changes else 1
-        reach_l = np.minimum(ps.reach_left, cap)
-        reach_r = np.minimum(ps.reach_right, cap)
-        allowed &= ~((reach_l[None, :] > 0) & (lane0[:, None] + reach_l[None, :] >= road.n_lanes))
-        allowed &= ~((reach_r[None, :] > 0) & (lane0[:, None] - reach_r[None, :] < 0))
+    ego_row = -1
     if scene.ego_id is not None and not cfg.ego_plays:
-        allowed[scene.index_of(scene.ego_id), 1:] = False
-    allowed[:, 0] = True
-    owner, policy = np.nonzero(allowed)
-    owner = owner.astype(np.int64)
-    policy = policy.astype(np.int64)
-    counts = allowed.sum(axis=1)
-    first = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(counts, out=first[1:])
-    n_c = owner.size
-    # prefix sharing: a policy that starts its maneuver at decision d is "no action" (the vehicle's
-    # first candidate, policy 0) until then, so its rollout and reward are copied up to that step
-    start = ps.first_decision[policy] * steps_per_dec
+        ego_row = scene.index_of(scene.ego_id)
     L = cfg.n_levels
-    veh = np.stack([arr.x, arr.y, arr.v, v_des, arr.length, arr.width, lc.tau0, lc.y_from, lc.y_to, a_init])
+    # the scene's candidates and initial states (one compiled pass, _setup_kernel)
+    veh, owner, policy, first, start, decisions, intent, parent = _setup_kernel(
+        arr.x, arr.y, arr.v, v_des, arr.length, arr.width, arr.a, vy,
+        float(road.lane_width), int(road.n_lanes), float(cfg.lane_change_offset),
+        float(cfg.lane_change_speed), float(cfg.car_following.max_decel), float(cfg.car_following.max_accel),
+        bool(cfg.policies.prune_off_road), 2 if cfg.maneuver.chain_lane_changes else 1,
+        ps.reach_left, ps.reach_right, ps.first_decision, ps.decisions, ps.intent, ego_row, steps_per_dec,
+    )  # fmt: skip
+    lc = LaneChangeState(tau0=veh[6], y_from=veh[7], y_to=veh[8])
+    n_c = owner.size
     # map features: each candidate's lane intervals (through traffic or bound for an exit)
     has_bounds = bool(road.lane_starts or road.lane_ends or road.exits)
     if has_bounds:
@@ -871,10 +850,10 @@ def solve_levels(
         veh,
         owner,
         first,
-        np.ascontiguousarray(ps.decisions[policy]),
-        ps.intent[policy],
+        decisions,
+        intent,
         start,
-        first[owner],
+        parent,
         _int_params(cfg, road, L, steps_per_dec, T),
         _float_params(cfg, road),
         keep,
@@ -915,6 +894,95 @@ def solve_levels(
         v_des=v_des,
         lane_change=lc,
     )
+
+
+@njit(cache=True, nogil=True)
+def _setup_kernel(
+    x, y, v, v_des, length, width, a, vy, lane_width, n_lanes, lc_offset, lc_speed, max_decel, max_accel,
+    prune, cap, reach_left, reach_right, first_decision, decisions, intent, ego_row, steps_per_dec,
+):  # pragma: no cover - compiled  # fmt: skip
+    """The game's inputs from the scene's arrays, element by element with the arithmetic of the
+    NumPy form it replaced (tests/test_levelk.py checks it against that form).
+
+    Returns ``veh`` (10, m): x, y, v, desired speed, length, width, the lane change in progress
+    (τ0, y_from, y_to: :func:`~vehicle_models.maneuvers.infer_lane_change`) and the measured
+    acceleration clipped to the comfort range the rollouts use (noisy data has spikes); and per
+    candidate — every vehicle's policies, less lane changes into lanes the road does not have
+    (``prune``; repeated decisions reach ``cap`` lanes) and all but "no action" for a non-playing ego
+    (``ego_row``) — ``owner``, ``policy``, ``first`` (m+1: vehicle row i owns first[i]:first[i+1]),
+    ``start`` (prefix sharing: a policy that starts its maneuver at decision d is "no action", the
+    vehicle's first candidate, until then, so its rollout and reward are copied up to that step),
+    its decisions, intent, and ``parent`` (the vehicle's first candidate).
+    """
+    m = x.shape[0]
+    n_pol = decisions.shape[0]
+    veh = np.empty((10, m))
+    vy_eff = np.empty(m)
+    for i in range(m):
+        veh[0, i] = x[i]
+        veh[1, i] = y[i]
+        veh[2, i] = v[i]
+        veh[3, i] = v_des[i]
+        veh[4, i] = length[i]
+        veh[5, i] = width[i]
+        veh[9, i] = min(max(a[i], -max_decel), max_accel)
+        vyi = vy[i]
+        if lc_offset > 0:
+            # a lane change in progress must also have moved the vehicle off its lane centre toward
+            # the marking it crosses (lateral noise of recorded positions alone does not)
+            off = y[i] - (np.floor(y[i] / lane_width) + 0.5) * lane_width
+            if vyi > 0.0:
+                sgn = 1.0
+            elif vyi < 0.0:
+                sgn = -1.0
+            elif vyi == 0.0:
+                sgn = 0.0
+            else:
+                sgn = np.nan
+            if not (sgn * off >= lc_offset):
+                vyi = 0.0
+        vy_eff[i] = vyi
+    lane_change_kernel(y, vy_eff, lane_width, n_lanes, lc_speed, veh[6:9])
+    allowed = np.ones((m, n_pol), dtype=np.bool_)
+    n_c = 0
+    for i in range(m):
+        lane0 = np.int64(np.floor(y[i] / lane_width))
+        for p in range(n_pol):
+            ok = True
+            if p > 0:
+                if prune:
+                    rl = min(reach_left[p], cap)
+                    rr = min(reach_right[p], cap)
+                    if (rl > 0 and lane0 + rl >= n_lanes) or (rr > 0 and lane0 - rr < 0):
+                        ok = False
+                if i == ego_row:
+                    ok = False
+            allowed[i, p] = ok
+            if ok:
+                n_c += 1
+    n_dec = decisions.shape[1]
+    owner = np.empty(n_c, dtype=np.int64)
+    policy = np.empty(n_c, dtype=np.int64)
+    first = np.zeros(m + 1, dtype=np.int64)
+    start = np.empty(n_c, dtype=np.int64)
+    dec = np.empty((n_c, n_dec), dtype=np.int64)
+    cint = np.empty(n_c, dtype=np.int64)
+    parent = np.empty(n_c, dtype=np.int64)
+    c = 0
+    for i in range(m):
+        first[i] = c
+        for p in range(n_pol):
+            if allowed[i, p]:
+                owner[c] = i
+                policy[c] = p
+                start[c] = first_decision[p] * steps_per_dec
+                for d in range(n_dec):
+                    dec[c, d] = decisions[p, d]
+                cint[c] = intent[p]
+                parent[c] = first[i]
+                c += 1
+    first[m] = c
+    return veh, owner, policy, first, start, dec, cint, parent
 
 
 def _read_only(arr: np.ndarray) -> np.ndarray:

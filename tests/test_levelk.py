@@ -249,6 +249,84 @@ def test_fixed_point_levels_occur():
     assert not any(_tracks_repeat(sol, k) for k in (1, 2, 3))
 
 
+def _setup_numpy(scene, cfg, v_des, vy):
+    """The NumPy form of solve_levels' set-up before its compiled kernel (the reference)."""
+    from vehicle_models.maneuvers import infer_lane_change
+
+    arr, road = scene.arrays(), scene.road
+    ps = build_policies(cfg.policies, cfg.horizon)
+    if cfg.lane_change_offset > 0:
+        off = arr.y - (np.floor(arr.y / road.lane_width) + 0.5) * road.lane_width
+        vy = np.where(np.sign(vy) * off >= cfg.lane_change_offset, vy, 0.0)
+    lc = infer_lane_change(arr.y, vy, road, cfg.lane_change_speed)
+    a_init = np.clip(arr.a, -cfg.car_following.max_decel, cfg.car_following.max_accel)
+    steps_per_dec = int(round(cfg.policies.decision_dt / cfg.dt))
+    lane0 = np.floor(arr.y / road.lane_width).astype(int)
+    allowed = np.ones((len(scene), len(ps)), dtype=bool)
+    if cfg.policies.prune_off_road:
+        cap = 2 if cfg.maneuver.chain_lane_changes else 1
+        reach_l, reach_r = np.minimum(ps.reach_left, cap), np.minimum(ps.reach_right, cap)
+        allowed &= ~((reach_l[None, :] > 0) & (lane0[:, None] + reach_l[None, :] >= road.n_lanes))
+        allowed &= ~((reach_r[None, :] > 0) & (lane0[:, None] - reach_r[None, :] < 0))
+    if scene.ego_id is not None and not cfg.ego_plays:
+        allowed[scene.index_of(scene.ego_id), 1:] = False
+    allowed[:, 0] = True
+    owner, policy = np.nonzero(allowed)
+    first = np.zeros(len(scene) + 1, dtype=np.int64)
+    np.cumsum(allowed.sum(axis=1), out=first[1:])
+    veh = np.stack([arr.x, arr.y, arr.v, v_des, arr.length, arr.width, lc.tau0, lc.y_from, lc.y_to, a_init])
+    start = ps.first_decision[policy] * steps_per_dec
+    return veh, owner, policy, first, start, ps.decisions[policy], ps.intent[policy], first[owner]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    scene=random_scenes(max_vehicles=7),
+    vy=st.lists(st.floats(-2.0, 2.0), min_size=7, max_size=7),
+    a=st.lists(st.floats(-9.0, 5.0), min_size=7, max_size=7),
+    dy=st.lists(st.floats(-1.8, 1.8), min_size=7, max_size=7),
+    offset=st.sampled_from([0.0, 0.3]),
+    prune=st.booleans(),
+    chain=st.booleans(),
+    ego_plays=st.booleans(),
+    double=st.booleans(),
+)
+def test_setup_kernel_gives_the_numpy_forms_numbers(
+    scene, vy, a, dy, offset, prune, chain, ego_plays, double
+):
+    """solve_levels' compiled set-up (candidates, pruning, lane changes in progress, clipped
+    accelerations) gives the arrays of the NumPy form it replaced, bit for bit."""
+    from prediction.levelk import _setup_kernel
+
+    vehicles = tuple(
+        dataclasses.replace(veh, y=veh.y + dy[i], vy=vy[i], a=a[i]) for i, veh in enumerate(scene.vehicles)
+    )
+    scene = scene.replace_vehicles(vehicles)
+    cfg = dataclasses.replace(
+        CFG,
+        lane_change_offset=offset,
+        ego_plays=ego_plays,
+        policies=dataclasses.replace(CFG.policies, prune_off_road=prune, double_lane_changes=double),
+        maneuver=dataclasses.replace(CFG.maneuver, chain_lane_changes=chain),
+    )
+    arr, road = scene.arrays(), scene.road
+    ps = build_policies(cfg.policies, cfg.horizon)
+    v_des = arr.v + 1.0
+    vy_arr = np.array([veh.vy for veh in scene.vehicles])
+    ego_row = scene.index_of(scene.ego_id) if scene.ego_id is not None and not cfg.ego_plays else -1
+    got = _setup_kernel(
+        arr.x, arr.y, arr.v, v_des, arr.length, arr.width, arr.a, vy_arr, road.lane_width, road.n_lanes,
+        cfg.lane_change_offset, cfg.lane_change_speed, cfg.car_following.max_decel,
+        cfg.car_following.max_accel, cfg.policies.prune_off_road, 2 if cfg.maneuver.chain_lane_changes else 1,
+        ps.reach_left, ps.reach_right, ps.first_decision, ps.decisions, ps.intent, ego_row,
+        int(round(cfg.policies.decision_dt / cfg.dt)),
+    )  # fmt: skip
+    want = _setup_numpy(scene, cfg, v_des, vy_arr)
+    for name, g, w in zip(("veh", "owner", "policy", "first", "start", "decisions", "intent", "parent"),
+                          got, want, strict=True):  # fmt: skip
+        np.testing.assert_array_equal(g, w, err_msg=name)
+
+
 # ------------------------------------------------------------------------------------------------
 # Algorithm 1 against an independent computation with the public rollout and reward
 # ------------------------------------------------------------------------------------------------

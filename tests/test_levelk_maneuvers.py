@@ -44,6 +44,62 @@ def test_infer_lane_change_ignores_slow_drift_and_road_edges():
         infer_lane_change([1.0], [1.0], ROAD, min_lateral_speed=0.0)
 
 
+def _infer_lane_change_numpy(y, vy, road, min_lateral_speed=0.25):
+    """The array form infer_lane_change had before its compiled kernel (the reference)."""
+    y = np.atleast_1d(np.asarray(y, dtype=float))
+    vy = np.broadcast_to(np.asarray(vy, dtype=float), y.shape)
+    w = road.lane_width
+    below = np.floor(y / w - 0.5)
+    at_centre = np.isclose(y, (below + 0.5) * w, atol=1e-9)
+    left = vy > min_lateral_speed
+    right = vy < -min_lateral_speed
+    from_idx = np.where(left, below, np.where(at_centre, below, below + 1.0))
+    to_idx = np.where(left, from_idx + 1.0, from_idx - 1.0)
+    valid = (left | right) & (to_idx >= 0) & (to_idx < road.n_lanes) & (from_idx >= -1)
+    y_from = (from_idx + 0.5) * w
+    y_to = (to_idx + 0.5) * w
+    frac = np.clip((y - y_from) / np.where(valid, y_to - y_from, 1.0), 0.0, 1.0)
+    lo, hi = np.zeros(frac.shape), np.ones(frac.shape)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        t2 = mid * mid
+        below_f = t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < frac
+        lo, hi = np.where(below_f, mid, lo), np.where(below_f, hi, mid)
+    tau0 = 0.5 * (lo + hi)
+    valid &= tau0 < 1.0 - 1e-9
+    nan = np.full(y.shape, np.nan)
+    return np.where(valid, tau0, nan), np.where(valid, y_from, nan), np.where(valid, y_to, nan)
+
+
+@given(
+    y=st.lists(
+        st.one_of(
+            st.floats(-2.0, 13.0, allow_nan=False),
+            st.sampled_from([0.5 * W, 1.5 * W, 2.5 * W, 1.5 * W + 1e-10, 0.0, -0.0, float("nan")]),
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+    vy=st.lists(
+        st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.25, -0.25, 0.2500001, float("nan")])),
+        min_size=8,
+        max_size=8,
+    ),
+    min_speed=st.sampled_from([0.25, 0.1, 1.0]),
+)
+def test_infer_lane_change_kernel_gives_the_array_forms_numbers(y, vy, min_speed):
+    """The compiled kernel behind infer_lane_change repeats the array computation it replaced bit for
+    bit, lane centres, road edges, NaN and a 2-D input included."""
+    vy = vy[: len(y)]
+    lc = infer_lane_change(y, vy, ROAD, min_speed)
+    ref = _infer_lane_change_numpy(y, vy, ROAD, min_speed)
+    for got, want in zip((lc.tau0, lc.y_from, lc.y_to), ref, strict=True):
+        np.testing.assert_array_equal(got, want)
+    two = infer_lane_change(np.array([y, y]), np.array([vy, vy]), ROAD, min_speed)
+    assert two.tau0.shape == (2, len(y))
+    np.testing.assert_array_equal(two.tau0[1], ref[0])
+
+
 def test_rollout_resumed_mid_lane_change_matches_the_uninterrupted_one():
     mp = ManeuverParams(lane_change_duration=4.5)
     full = rollout([0.0], [0.5 * W], [20.0], [[Maneuver.LEFT]], ROAD, maneuver=mp, n_steps=100)

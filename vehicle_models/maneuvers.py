@@ -245,24 +245,6 @@ class LaneChangeState:
         return LaneChangeState(tau0=self.tau0[idx], y_from=self.y_from[idx], y_to=self.y_to[idx])
 
 
-@_jit
-def _quintic_progress(frac, out):  # pragma: no cover - compiled
-    """``τ`` with ``s(τ) = frac`` (:func:`quintic_profile`'s ``s``, the same arithmetic) by bisection on
-    the monotone quintic, 40 halvings (2^-40 in τ), element by element into ``out``."""
-    for i in range(frac.size):
-        f = frac[i]
-        lo = 0.0
-        hi = 1.0
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)  # in [0, 1]: quintic_profile's clip leaves it as it is
-            t2 = mid * mid
-            if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < f:
-                lo = mid
-            else:
-                hi = mid
-        out[i] = 0.5 * (lo + hi)
-
-
 def infer_lane_change(
     y: ArrayLike, vy: ArrayLike, road: Road, min_lateral_speed: float = 0.25
 ) -> LaneChangeState:
@@ -278,28 +260,60 @@ def infer_lane_change(
             "min_lateral_speed", "positive")  # fmt: skip
     y = np.atleast_1d(np.asarray(y, dtype=float))
     vy = np.broadcast_to(np.asarray(vy, dtype=float), y.shape)
-    if not np.any(np.abs(vy) > min_lateral_speed):  # the usual case: nobody is moving sideways
-        return LaneChangeState.none(y.size)
-    w = road.lane_width
-    below = np.floor(y / w - 0.5)  # index of the lane centre at or below y
-    at_centre = np.isclose(y, (below + 0.5) * w, atol=1e-9)
-    left = vy > min_lateral_speed
-    right = vy < -min_lateral_speed
-    # moving left: from the centre at/below y to the next one; moving right: from the centre above
-    # (or y itself when exactly on a centre) to the one below
-    from_idx = np.where(left, below, np.where(at_centre, below, below + 1.0))
-    to_idx = np.where(left, from_idx + 1.0, from_idx - 1.0)
-    valid = (left | right) & (to_idx >= 0) & (to_idx < road.n_lanes) & (from_idx >= -1)
-    y_from = (from_idx + 0.5) * w
-    y_to = (to_idx + 0.5) * w
-    frac = np.clip((y - y_from) / np.where(valid, y_to - y_from, 1.0), 0.0, 1.0)
-    tau0 = np.empty(frac.shape)
-    _quintic_progress(np.ascontiguousarray(frac).reshape(-1), tau0.reshape(-1))  # any shape, element-wise
-    valid &= tau0 < 1.0 - 1e-9
-    nan = np.full(y.shape, np.nan)
-    return LaneChangeState(
-        tau0=np.where(valid, tau0, nan), y_from=np.where(valid, y_from, nan), y_to=np.where(valid, y_to, nan)
-    )
+    out = np.empty((3, *y.shape))
+    lane_change_kernel(
+        np.ascontiguousarray(y).reshape(-1), np.ascontiguousarray(vy).reshape(-1), float(road.lane_width),
+        int(road.n_lanes), float(min_lateral_speed), out.reshape(3, -1),
+    )  # fmt: skip
+    return LaneChangeState(tau0=out[0], y_from=out[1], y_to=out[2])
+
+
+@_jit
+def lane_change_kernel(y, vy, w, n_lanes, min_lateral_speed, out):  # pragma: no cover - compiled
+    """:func:`infer_lane_change` on 1-D ``y``, ``vy`` into ``out`` (3, n): ``τ0``, ``y_from``, ``y_to``
+    (NaN where no lane change is in progress), element by element with the same arithmetic."""
+    nan = np.nan
+    for i in range(y.size):
+        out[0, i] = nan
+        out[1, i] = nan
+        out[2, i] = nan
+        yi = y[i]
+        left = vy[i] > min_lateral_speed
+        right = vy[i] < -min_lateral_speed
+        if not (left or right):
+            continue
+        below = np.floor(yi / w - 0.5)  # index of the lane centre at or below y
+        centre = (below + 0.5) * w
+        # numpy.isclose(y, centre, atol=1e-9): |y − c| ≤ atol + rtol·|c|, rtol = 1e-5
+        at_centre = abs(yi - centre) <= 1e-9 + 1e-5 * abs(centre)
+        # moving left: from the centre at/below y to the next one; moving right: from the centre above
+        # (or y itself when exactly on a centre) to the one below
+        if left:
+            from_idx = below
+        elif at_centre:
+            from_idx = below
+        else:
+            from_idx = below + 1.0
+        to_idx = from_idx + 1.0 if left else from_idx - 1.0
+        if not ((to_idx >= 0) and (to_idx < n_lanes) and (from_idx >= -1)):
+            continue
+        y_from = (from_idx + 0.5) * w
+        y_to = (to_idx + 0.5) * w
+        frac = min(max((yi - y_from) / (y_to - y_from), 0.0), 1.0)
+        lo = 0.0
+        hi = 1.0
+        for _ in range(40):  # _quintic_progress
+            mid = 0.5 * (lo + hi)
+            t2 = mid * mid
+            if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < frac:
+                lo = mid
+            else:
+                hi = mid
+        tau0 = 0.5 * (lo + hi)
+        if tau0 < 1.0 - 1e-9:
+            out[0, i] = tau0
+            out[1, i] = y_from
+            out[2, i] = y_to
 
 
 @dataclass(frozen=True)
