@@ -144,14 +144,15 @@ class _Grid:
     def __init__(self, t: np.ndarray, rows: list[int], hyps: Sequence[Hypothesis]) -> None:
         self.t = np.ascontiguousarray(t, dtype=float)
         self.rows = np.asarray(rows, dtype=np.int64)
-        xv = np.stack([h.trajectory.x for h in hyps] + [h.trajectory.v for h in hyps])  # (2H, T)
+        # np.array of equal-length rows: np.stack's result at a third of its overhead
+        xv = np.array([h.trajectory.x for h in hyps] + [h.trajectory.v for h in hyps], dtype=float)  # (2H, T)
         self.xv = xv
         self.slope = (xv[:, 1:] - xv[:, :-1]) / (t[1:] - t[:-1])  # (2H, T-1), empty for T = 1
-        occ = np.stack([h.in_ego_lane for h in hyps])
+        occ = np.array([h.in_ego_lane for h in hyps], dtype=bool)
         self.occ = occ
-        self.cum = np.concatenate(
-            [np.zeros((occ.shape[0], 1), dtype=np.int64), np.cumsum(occ.astype(np.int64), axis=1)], axis=1
-        )
+        cum = np.zeros((occ.shape[0], occ.shape[1] + 1), dtype=np.int64)
+        np.cumsum(occ, axis=1, dtype=np.int64, out=cum[:, 1:])
+        self.cum = cum
 
     def sample(self, times: np.ndarray, x_out: np.ndarray, v_out: np.ndarray, o_out: np.ndarray) -> None:
         """Write this grid's rows of the stack's samples at ``times``."""
@@ -172,7 +173,8 @@ class HypothesisStack:
 
     def __init__(self, hypotheses: Sequence[Hypothesis]) -> None:
         self.hypotheses = tuple(hypotheses)
-        self.live = [i for i, h in enumerate(self.hypotheses) if h.probability > 0.0 and h.in_ego_lane.any()]
+        hyps = self.hypotheses
+        self.live = [i for i, h in enumerate(hyps) if h.probability > 0.0 and np.count_nonzero(h.in_ego_lane)]
         live = [self.hypotheses[i] for i in self.live]
         self.lengths = np.array([h.length for h in live], dtype=float)
         self.probabilities = [h.probability for h in live]
@@ -185,7 +187,8 @@ class HypothesisStack:
             groups.setdefault((float(t[0]), float(t[-1]), t.size), []).append(k)
         for members in groups.values():
             t = live[members[0]].trajectory.t
-            same = [k for k in members if np.array_equal(live[k].trajectory.t, t)]
+            # one predictor's hypotheses usually share the very array: no comparison needed then
+            same = [k for k in members if (tk := live[k].trajectory.t) is t or np.array_equal(tk, t)]
             self._own.extend(k for k in members if k not in same)
             self._grids.append(_Grid(t, same, [live[k] for k in same]))
 

@@ -201,7 +201,6 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
     Hux = np.empty((n, 3))
     Huu = np.empty(n)
     grad = np.empty((n, 4))
-    phi_a = np.empty((n, m))
     r_t = np.zeros((n, m))
     r_s = np.zeros((n, m))
     Om = np.zeros((n, m))
@@ -237,18 +236,17 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
         res_p = 0.0
         res_d = 0.0
         for k in range(n):
-            for i in range(4):
-                acc = g[k, i]
-                for r in range(4):
-                    acc += H[k, i, r] * dz[k, r]
-                grad[k, i] = acc
+            z0, z1, z2, z3 = dz[k, 0], dz[k, 1], dz[k, 2], dz[k, 3]
+            # the stage's sums in registers (the same terms in the same order as through memory)
+            g0 = g[k, 0] + H[k, 0, 0] * z0 + H[k, 0, 1] * z1 + H[k, 0, 2] * z2 + H[k, 0, 3] * z3
+            g1 = g[k, 1] + H[k, 1, 0] * z0 + H[k, 1, 1] * z1 + H[k, 1, 2] * z2 + H[k, 1, 3] * z3
+            g2 = g[k, 2] + H[k, 2, 0] * z0 + H[k, 2, 1] * z1 + H[k, 2, 2] * z2 + H[k, 2, 3] * z3
+            g3 = g[k, 3] + H[k, 3, 0] * z0 + H[k, 3, 1] * z1 + H[k, 3, 2] * z2 + H[k, 3, 3] * z3
             for j in range(m):
                 if not act[k, j]:
                     continue
-                phi = c0[k, j]
-                for r in range(4):
-                    phi += J[k, j, r] * dz[k, r]
-                phi_a[k, j] = phi
+                j0, j1, j2, j3 = J[k, j, 0], J[k, j, 1], J[k, j, 2], J[k, j, 3]
+                phi = c0[k, j] + j0 * z0 + j1 * z1 + j2 * z2 + j3 * z3
                 if sft[k, j]:
                     r_t[k, j] = phi + s[k, j] - t[k, j]
                     r_s[k, j] = rho[k, j] + R[k, j] * s[k, j] - lam[k, j] - nu[k, j]
@@ -256,10 +254,17 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                     res_d = max(res_d, abs(r_s[k, j]))
                 else:
                     r_t[k, j] = phi - t[k, j]
-                mu += lam[k, j] * t[k, j]
+                lkj = lam[k, j]
+                mu += lkj * t[k, j]
                 res_p = max(res_p, abs(r_t[k, j]))
-                for r in range(4):
-                    grad[k, r] -= lam[k, j] * J[k, j, r]
+                g0 -= lkj * j0
+                g1 -= lkj * j1
+                g2 -= lkj * j2
+                g3 -= lkj * j3
+            grad[k, 0] = g0
+            grad[k, 1] = g1
+            grad[k, 2] = g2
+            grad[k, 3] = g3
         for i in range(3):
             acc = gN[i]
             for r in range(3):
@@ -284,9 +289,11 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
             break
         # --- condensed stage Hessians and factorisation --------------------------------------
         for k in range(n):
-            for i in range(4):
-                for r in range(4):
-                    Qt[k, i, r] = H[k, i, r]
+            # the 16 sums in registers (the same terms in the same order as through memory)
+            q00, q01, q02, q03 = H[k, 0, 0], H[k, 0, 1], H[k, 0, 2], H[k, 0, 3]
+            q10, q11, q12, q13 = H[k, 1, 0], H[k, 1, 1], H[k, 1, 2], H[k, 1, 3]
+            q20, q21, q22, q23 = H[k, 2, 0], H[k, 2, 1], H[k, 2, 2], H[k, 2, 3]
+            q30, q31, q32, q33 = H[k, 3, 0], H[k, 3, 1], H[k, 3, 2], H[k, 3, 3]
             for j in range(m):
                 if not act[k, j]:
                     continue
@@ -297,10 +304,31 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                     Ds[k, j] = 0.0
                     Om[k, j] = lam[k, j] / t[k, j]
                 w = Om[k, j]
-                for i in range(4):
-                    wi = w * J[k, j, i]
-                    for r in range(4):
-                        Qt[k, i, r] += wi * J[k, j, r]
+                j0, j1, j2, j3 = J[k, j, 0], J[k, j, 1], J[k, j, 2], J[k, j, 3]
+                wi = w * j0
+                q00 += wi * j0
+                q01 += wi * j1
+                q02 += wi * j2
+                q03 += wi * j3
+                wi = w * j1
+                q10 += wi * j0
+                q11 += wi * j1
+                q12 += wi * j2
+                q13 += wi * j3
+                wi = w * j2
+                q20 += wi * j0
+                q21 += wi * j1
+                q22 += wi * j2
+                q23 += wi * j3
+                wi = w * j3
+                q30 += wi * j0
+                q31 += wi * j1
+                q32 += wi * j2
+                q33 += wi * j3
+            Qt[k, 0, 0], Qt[k, 0, 1], Qt[k, 0, 2], Qt[k, 0, 3] = q00, q01, q02, q03
+            Qt[k, 1, 0], Qt[k, 1, 1], Qt[k, 1, 2], Qt[k, 1, 3] = q10, q11, q12, q13
+            Qt[k, 2, 0], Qt[k, 2, 1], Qt[k, 2, 2], Qt[k, 2, 3] = q20, q21, q22, q23
+            Qt[k, 3, 0], Qt[k, 3, 1], Qt[k, 3, 2], Qt[k, 3, 3] = q30, q31, q32, q33
         if not _riccati_factor(A, B, Qt, HN, P, Hux, Huu):
             status = 2 if it == 1 else 1
             break
@@ -311,8 +339,7 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
             # right-hand sides: each row's complementarity residuals (affine, then corrected), the
             # eliminated slack terms e_s and b_t (kept for the step below), and the stage gradients
             for k in range(n):
-                for i in range(4):
-                    qt[k, i] = grad[k, i]
+                b0, b1, b2, b3 = grad[k, 0], grad[k, 1], grad[k, 2], grad[k, 3]  # the sums in registers
                 for j in range(m):
                     if not act[k, j]:
                         continue
@@ -331,8 +358,14 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
                     es_a[k, j] = e_s
                     bt_a[k, j] = bt
                     wb = Om[k, j] * bt
-                    for i in range(4):
-                        qt[k, i] -= wb * J[k, j, i]
+                    b0 -= wb * J[k, j, 0]
+                    b1 -= wb * J[k, j, 1]
+                    b2 -= wb * J[k, j, 2]
+                    b3 -= wb * J[k, j, 3]
+                qt[k, 0] = b0
+                qt[k, 1] = b1
+                qt[k, 2] = b2
+                qt[k, 3] = b3
             _riccati_solve(A, B, Hux, Huu, qt, gN_cur, d_z, d_xN)
             for k in range(n):
                 for j in range(m):
