@@ -39,7 +39,6 @@ the fusion finds likely get a single-vehicle rollout of that maneuver model
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -62,6 +61,9 @@ from vehicle_models.roles import (
     ScenePrediction,
     TargetPrediction,
     Trajectory,
+    trusted_hypothesis,
+    trusted_target_prediction,
+    trusted_trajectory,
 )
 from vehicle_models.scene import Scene, lane_overlap
 
@@ -607,12 +609,12 @@ class FusedPredictor:
         rolled = _rollout_hypotheses(scene, missing, dict(zip(targets, fused_rows, strict=True)))
         out: dict[int, TargetPrediction] = {}
         for vid, fused, lk_tp, (hyps, _) in zip(targets, fused_rows, lk_tps, own, strict=True):
-            out[vid] = TargetPrediction(
-                vehicle_id=vid,
-                maneuver_probabilities=dict(zip(MANEUVER_LABELS, (float(v) for v in fused), strict=True)),
-                hypotheses=_capped(hyps + rolled.get(vid, [])),
-                sequence=lk_tp.sequence if lk_tp is not None else (),
-                belief=lk_tp.belief if lk_tp is not None else {},
+            out[vid] = trusted_target_prediction(  # (its probabilities checked there)
+                vid,
+                dict(zip(MANEUVER_LABELS, fused.tolist(), strict=True)),
+                _capped(hyps + rolled.get(vid, [])),
+                lk_tp.sequence if lk_tp is not None else (),
+                lk_tp.belief if lk_tp is not None else {},
             )
         return ScenePrediction(time=scene.time, targets=out)
 
@@ -719,34 +721,17 @@ def _rollout_hypotheses(
         occ = np.zeros(res.y.shape, dtype=bool)
     # the rollout kernel's output: one finiteness check for the batch instead of one per trajectory
     checked = bool(np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.y)) and np.all(np.isfinite(res.v)))
+    make_hyp = trusted_hypothesis if checked else Hypothesis
     for c, (vid, m) in enumerate(pairs):
         me = vehicles[rows[c]]
-        if checked:
-            traj = _trajectory_prechecked(t_abs, res.x[c], res.y[c], res.v[c], res.lane[c])
+        if checked:  # finite, on the rollout's grid: valid by construction (roles' fast path)
+            traj = trusted_trajectory(t_abs, res.x[c], res.y[c], res.v[c], res.lane[c])
         else:
             traj = Trajectory(t=t_abs, x=res.x[c], y=res.y[c], v=res.v[c], lane=res.lane[c])
         out.setdefault(vid, []).append(
-            Hypothesis(vid, float(fused[vid][int(m)]), traj, me.length, me.width, m.label, occ[c])
+            make_hyp(vid, float(fused[vid][int(m)]), traj, me.length, me.width, m.label, occ[c])
         )
     return out
-
-
-_TRAJECTORY_FIELDS = ("t", "x", "y", "v", "lane")
-
-
-def _trajectory_prechecked(t, x, y, v, lane) -> Trajectory:
-    """A :class:`Trajectory` of arrays already known to be valid (finite, ``t`` strictly increasing
-    and shared, equal lengths: a rollout's output), without its validation: 20 validated
-    trajectories per cycle cost more than the rollout. Falls back to the validating constructor if
-    ``Trajectory`` ever has other fields."""
-    if tuple(f.name for f in dataclasses.fields(Trajectory)) != _TRAJECTORY_FIELDS:  # pragma: no cover
-        return Trajectory(t=t, x=x, y=y, v=v, lane=lane)
-    obj = object.__new__(Trajectory)
-    for name, arr in zip(_TRAJECTORY_FIELDS, (t, x, y, v, lane), strict=True):
-        arr = np.asarray(arr, dtype=np.int64 if name == "lane" else float)
-        arr.setflags(write=False)
-        object.__setattr__(obj, name, arr)
-    return obj
 
 
 def default_levelk_factory(labels: LabelConfig | None = None) -> Callable[[], Predictor] | None:

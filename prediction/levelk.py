@@ -73,6 +73,7 @@ Choices (configurable in :class:`LevelKConfig`):
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections import deque
@@ -109,6 +110,9 @@ from vehicle_models.roles import (
     ScenePrediction,
     TargetPrediction,
     Trajectory,
+    trusted_hypothesis,
+    trusted_target_prediction,
+    trusted_trajectory,
 )
 from vehicle_models.scene import Scene
 
@@ -477,7 +481,9 @@ class LevelKSolution:
         if belief is None:
             return np.full(n, 1.0 / n)
         p = np.asarray(belief, dtype=float).reshape(-1)
-        if p.size != n or not np.isfinite(p).all() or (p < 0).any() or p.sum() <= 0:
+        vals = p.tolist()  # a few numbers: checked in Python (four NumPy calls cost more)
+        valid = all(math.isfinite(x) and x >= 0 for x in vals) and any(x > 0 for x in vals)
+        if len(vals) != n or not valid:
             raise ValueError(f"belief must be {n} non-negative finite numbers, got {belief!r}")
         return p / p.sum()
 
@@ -583,33 +589,35 @@ class LevelKSolution:
         levels = list(range(L))
         probs_l = probs.tolist()
         labels_l = h_label.tolist()
+        # the game's rollouts are finite by construction; one check for the batch, and the validating
+        # constructors (which say what is wrong) if it ever fails
+        trusted = bool(np.isfinite(hx).all() and np.isfinite(hy).all() and np.isfinite(hv).all())
+        make_hyp = trusted_hypothesis if trusted else Hypothesis
+        make_tp = trusted_target_prediction if trusted else TargetPrediction
+        t_grid = self.t
         for t, vid in enumerate(ids):
             veh = vehicles[t]
             hyps = []
             for h, j in enumerate(labels_l[t]):
                 if j < 0:
                     break
+                if trusted:
+                    traj = trusted_trajectory(t_grid, hx[t, h], hy[t, h], hv[t, h], hlane[t, h])
+                else:
+                    traj = Trajectory(t=t_grid, x=hx[t, h], y=hy[t, h], v=hv[t, h], lane=hlane[t, h])
                 hyps.append(
-                    Hypothesis(
-                        vehicle_id=vid,
-                        probability=probs_l[t][j],
-                        trajectory=_trajectory(self.t, hx[t, h], hy[t, h], hv[t, h], hlane[t, h], copy=False),
-                        length=veh.length,
-                        width=veh.width,
-                        maneuver=MANEUVER_LABELS[j],
-                        in_ego_lane=hocc[t, h],
-                    )
+                    make_hyp(vid, probs_l[t][j], traj, veh.length, veh.width, MANEUVER_LABELS[j], hocc[t, h])
                 )
             k = int(seq_n[t])
             if sequences is not None:
                 sequences[vid] = SequenceCodes(seq_code[t, :k].copy(), seq_w[t, :k].copy(), n_dec)
             best = (int(seq_best[t]) // digits) % N_MANEUVERS
-            out[vid] = TargetPrediction(
-                vehicle_id=vid,
-                maneuver_probabilities=dict(zip(MANEUVER_LABELS, probs_l[t], strict=True)),
-                hypotheses=tuple(hyps),
-                sequence=tuple(MANEUVER_LABELS[c] for c in best.tolist()),
-                belief=dict(zip(levels, p_level[t].tolist(), strict=True)),
+            out[vid] = make_tp(
+                vid,
+                dict(zip(MANEUVER_LABELS, probs_l[t], strict=True)),
+                tuple(hyps),
+                tuple(MANEUVER_LABELS[c] for c in best.tolist()),
+                dict(zip(levels, p_level[t].tolist(), strict=True)),
             )
         return out
 
@@ -1671,10 +1679,17 @@ def _quantile_linear(values: Sequence[float], q: float) -> float:
     """``np.quantile(values, q)`` (its default ``"linear"`` method, with NumPy's arithmetic, so the
     same number) for a short list of floats, without NumPy's per-call overhead; NaN if any is NaN."""
     s = sorted(float(v) for v in values)
+    if any(v != v for v in s):
+        if not 0.0 <= q <= 1.0:
+            raise ValueError(f"_quantile_linear: need q in [0, 1], got {q!r}")
+        return math.nan
+    return _quantile_sorted(s, q)
+
+
+def _quantile_sorted(s: Sequence[float], q: float) -> float:
+    """:func:`_quantile_linear` of values already sorted (no NaN)."""
     if not s or not 0.0 <= q <= 1.0:
         raise ValueError(f"_quantile_linear: need values and q in [0, 1], got {len(s)} values, q={q!r}")
-    if any(v != v for v in s):
-        return math.nan
     n = len(s)
     vi = (n - 1) * q
     if vi >= n - 1:
@@ -1722,6 +1737,8 @@ class LevelKPredictor:
         self.last_updates: list = []
         self._last_time: float | None = None
         self._speeds: dict[int, deque[tuple[float, float, float]]] = {}  # id → recent (t, v, y)
+        # id → the same window's speeds, sorted (kept in step with _speeds: its quantile needs no sort)
+        self._sorted_speeds: dict[int, list[float]] = {}
         self._raw_sequences: dict[int, SequenceCodes] = {}
         self._decoded: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
 
@@ -1734,6 +1751,7 @@ class LevelKPredictor:
         self.last_updates = []
         self._last_time = None
         self._speeds.clear()
+        self._sorted_speeds.clear()
 
     def _history(self, scene: Scene) -> dict[str, dict[int, float]]:
         """Keep each vehicle's recent ``(time, speed, y)`` (one sample per scene) and derive from it what
@@ -1747,18 +1765,23 @@ class LevelKPredictor:
         now = float(scene.time)
         if self._last_time is not None and now < self._last_time - 1e-9:
             self._speeds.clear()  # a new replay
+            self._sorted_speeds.clear()
         recent = np.full(len(scene), np.nan)
         lateral: dict[int, float] = {}
         for i, veh in enumerate(scene.vehicles):
             hist = self._speeds.get(veh.id)
             if hist is None:
                 hist = self._speeds[veh.id] = deque()
+                self._sorted_speeds[veh.id] = []
+            ranked = self._sorted_speeds[veh.id]
             if not hist or now > hist[-1][0] + 1e-9:
                 hist.append((now, veh.v, veh.y))
+                bisect.insort_right(ranked, float(veh.v))  # after equal ones: the order sorted() gives
             while hist and hist[0][0] < now - keep - 1e-9:
-                hist.popleft()
+                old = hist.popleft()
+                del ranked[bisect.bisect_left(ranked, float(old[1]))]  # the oldest of equal ones
             if observed and len(hist) > 1:
-                recent[i] = _quantile_linear([h[1] for h in hist], dcfg.quantile)
+                recent[i] = _quantile_sorted(ranked, dcfg.quantile)  # (speeds are finite: VehicleState)
             if lat_w > 0:
                 # the oldest sample within the window: a causal two-point slope over ≈ lat_w seconds
                 t0, y0 = next(((h[0], h[2]) for h in hist if h[0] >= now - lat_w - 1e-9), (now, veh.y))
@@ -1766,6 +1789,7 @@ class LevelKPredictor:
                     lateral[veh.id] = (veh.y - y0) / (now - t0)
         for vid in [vid for vid, h in self._speeds.items() if not h or h[-1][0] < now - keep]:
             del self._speeds[vid]
+            del self._sorted_speeds[vid]
         out: dict[str, dict[int, float]] = {"lateral": lateral, "desired": {}}
         if observed:
             arr = scene.arrays()

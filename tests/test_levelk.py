@@ -631,3 +631,31 @@ def test_history_quantile_is_numpys_number(values, q):
 
     assert _quantile_linear(values, q) == float(np.quantile(values, q))
     assert math.isnan(_quantile_linear([*values, math.nan], q))
+
+
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 3), st.sampled_from([0.0, 20.0, 20.5, 25.0]) | st.floats(0.0, 40.0)),
+        min_size=1,
+        max_size=120,
+    )
+)
+@settings(max_examples=40, deadline=None)
+def test_history_keeps_each_window_sorted(samples):
+    """The predictor's running sorted speeds are, after every scene, the window's speeds sorted — so
+    its desired-speed quantile is the one sorting the window would give (vehicles come and go)."""
+    from prediction.levelk import _quantile_linear
+
+    cfg = LevelKConfig()  # the default "observed" desired speeds: the quantile over a window
+    pred = LevelKPredictor(cfg)
+    road = Road(2, lane_width=W, speed_limit=30.0)
+    for k, (present, v) in enumerate(samples):
+        vehicles = [car(i, 10.0 * i, i % 2, v + i) for i in range(present + 1)]
+        pred._history(Scene(0.4 * k, road, tuple(vehicles)))
+        assert set(pred._sorted_speeds) == set(pred._speeds)
+        for vid, hist in pred._speeds.items():
+            speeds = [h[1] for h in hist]
+            assert pred._sorted_speeds[vid] == sorted(speeds)
+            if len(speeds) > 1:
+                q = cfg.desired_speed.quantile
+                assert _quantile_linear(speeds, q) == _quantile_linear(pred._sorted_speeds[vid], q)

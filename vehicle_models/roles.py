@@ -220,6 +220,90 @@ class TargetPrediction:
         return max(self.maneuver_probabilities, key=self.maneuver_probabilities.__getitem__)
 
 
+# --- producers' fast path ---------------------------------------------------------------------------
+# A predictor builds a few dozen of these objects per cycle from arrays that are valid by construction
+# (a compiled rollout's finite output on a shared, strictly increasing grid; probabilities it has just
+# normalised). The constructors below build them without re-running the validation, which costs more
+# than the rest of a target's prediction; they give the objects the validating constructors would
+# give. Callers check their batch in bulk (finite, in range) and use the validating constructors —
+# which raise the usual errors — when the check fails.
+_TRAJECTORY_FIELDS = ("t", "x", "y", "v", "lane")
+_HYPOTHESIS_FIELDS = ("vehicle_id", "probability", "trajectory", "length", "width", "maneuver", "in_ego_lane")
+_TARGET_FIELDS = ("vehicle_id", "maneuver_probabilities", "hypotheses", "sequence", "belief")
+
+
+def trusted_trajectory(
+    t: np.ndarray, x: np.ndarray, y: np.ndarray, v: np.ndarray, lane: np.ndarray
+) -> Trajectory:
+    """A :class:`Trajectory` of arrays known valid — 1-D, equal lengths, finite, ``t`` strictly
+    increasing — made read-only in place (pass arrays nobody else writes), without re-validating."""
+    obj = object.__new__(Trajectory)
+    for name, arr in zip(_TRAJECTORY_FIELDS, (t, x, y, v, lane), strict=True):
+        arr = np.asarray(arr, dtype=np.int64 if name == "lane" else float)
+        if arr.flags.writeable:
+            arr.setflags(write=False)
+        object.__setattr__(obj, name, arr)
+    return obj
+
+
+def trusted_hypothesis(
+    vehicle_id: int,
+    probability: float,
+    trajectory: Trajectory,
+    length: float,
+    width: float,
+    maneuver: str,
+    in_ego_lane: np.ndarray,
+) -> Hypothesis:
+    """A :class:`Hypothesis` whose fields are known valid (``maneuver`` a label of
+    :data:`MANEUVER_LABELS`, ``in_ego_lane`` one bool per sample) — the object the constructor would
+    build; the probability is still checked (a bad one goes through the constructor, which raises)."""
+    if not (math.isfinite(probability) and 0.0 <= probability <= 1.0 + 1e-9):
+        return Hypothesis(vehicle_id, probability, trajectory, length, width, maneuver, in_ego_lane)
+    occ = np.asarray(in_ego_lane, dtype=bool).reshape(-1)
+    occ.setflags(write=False)
+    obj = object.__new__(Hypothesis)
+    d = obj.__dict__
+    d["vehicle_id"] = vehicle_id
+    d["probability"] = float(min(probability, 1.0))
+    d["trajectory"] = trajectory
+    d["length"] = length
+    d["width"] = width
+    d["maneuver"] = maneuver
+    d["in_ego_lane"] = occ
+    return obj
+
+
+def trusted_target_prediction(
+    vehicle_id: int,
+    maneuver_probabilities: dict[str, float],
+    hypotheses: tuple[Hypothesis, ...],
+    sequence: tuple[str, ...] = (),
+    belief: Mapping[int, float] | None = None,
+) -> TargetPrediction:
+    """A :class:`TargetPrediction` whose ``maneuver_probabilities`` holds every label of
+    :data:`MANEUVER_LABELS` in that order, as floats summing to 1 (checked cheaply here: otherwise
+    the validating constructor runs and raises)."""
+    probs = maneuver_probabilities
+    values = list(probs.values())
+    if (
+        len(probs) != len(MANEUVER_LABELS)
+        or not all(math.isfinite(p) and p >= -1e-12 for p in values)
+        or abs(sum(values) - 1.0) > 1e-6
+        or tuple(probs) != MANEUVER_LABELS
+    ):
+        belief = {} if belief is None else belief
+        return TargetPrediction(vehicle_id, probs, tuple(hypotheses), sequence, belief)
+    obj = object.__new__(TargetPrediction)
+    d = obj.__dict__
+    d["vehicle_id"] = vehicle_id
+    d["maneuver_probabilities"] = {label: float(p) for label, p in probs.items()}
+    d["hypotheses"] = tuple(hypotheses)
+    d["sequence"] = sequence
+    d["belief"] = {} if belief is None else belief
+    return obj
+
+
 @dataclass(frozen=True, eq=False)
 class ScenePrediction:
     """All targets predicted from one scene at ``time`` (s)."""
