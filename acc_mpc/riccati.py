@@ -21,6 +21,11 @@ Infeasible starts are fine (the row residuals are driven to zero); every soft ro
 construction, so only the hard rows (power limit, brake and ISO acceleration bounds) can make a QP
 infeasible, and those are simple bounds on ``u`` that always admit braking.
 
+Compiled with NumPy's floating-point error model (``error_model="numpy"``): a division by zero gives
+±inf or NaN instead of raising, so the hot loops carry no zero checks; a non-finite step is caught
+after each iteration (status below), and the step-length test computes its quotient for every row
+and keeps it only where it counts.
+
 Status codes: 0 converged, 1 stopped before convergence (iteration limit, or a numerical problem
 after some progress: the last finite iterate is returned), 2 numerical breakdown at the start.
 Convergence is judged on residuals scaled by the data (``1 + max|c|``, ``1 + max(|g|, ρ)``).
@@ -46,7 +51,7 @@ __all__ = ["STATUS", "solve_ocp_qp"]
 STATUS = {0: "converged", 1: "iteration limit", 2: "numerical breakdown"}
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _riccati_factor(A, B, Qt, HN, P, Hux, Huu):
     """Backward Riccati on the condensed stage Hessians ``Qt`` (N,4,4); fills P, Hux, Huu.
     Returns False on a non-positive pivot."""
@@ -98,7 +103,7 @@ def _riccati_factor(A, B, Qt, HN, P, Hux, Huu):
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _riccati_solve(A, B, Hux, Huu, qt, qN, dz, dxN):
     """Vector pass: the step minimising ½ΔᵀQ̃Δ + q̃ᵀΔ under the dynamics (Δx_0 = 0)."""
     n = A.shape[0]
@@ -128,17 +133,18 @@ def _riccati_solve(A, B, Hux, Huu, qt, qN, dz, dxN):
     dxN[2] = x2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _ratio(x, dx, frac, alpha):
-    """``alpha``, or the step at which ``x + step·dx`` keeps only ``1 − frac`` of ``x`` if smaller."""
-    if dx < 0.0:
-        a = -frac * x / dx
-        if a < alpha:
-            return a
-    return alpha
+    """``alpha``, or the step at which ``x + step·dx`` keeps only ``1 − frac`` of ``x`` if smaller.
+
+    Written without branches (the quotient is computed whatever the sign of ``dx`` and then selected):
+    which rows block the step is data-dependent, and mispredicted branches cost more than the
+    divisions they would skip. The same result: the quotient only counts where ``dx < 0``."""
+    a = -frac * x / dx
+    return a if (dx < 0.0) & (a < alpha) else alpha
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac):
     """The largest step in (0, 1] keeping ``frac`` of each active slack and multiplier positive
     (``t, λ`` of every active row, ``σ, ν`` of the soft ones): one pass over the rows."""
@@ -155,7 +161,7 @@ def _max_step(t, dt, lam, dlam, s, ds, nu, dnu, act, sft, frac):
     return alpha
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter):
     """Solve the OCP-QP of the module docstring.
 
