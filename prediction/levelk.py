@@ -904,8 +904,7 @@ def solve_levels(
     )
 
 
-@njit(cache=True, nogil=True)
-def _setup_kernel(
+def _setup_kernel_py(
     x, y, v, v_des, length, width, a, vy, lane_width, n_lanes, lc_offset, lc_speed, max_decel, max_accel,
     prune, cap, reach_left, reach_right, first_decision, decisions, intent, ego_row, steps_per_dec,
 ):  # pragma: no cover - compiled  # fmt: skip
@@ -1649,12 +1648,12 @@ def _targets_kernel(
 
 
 def _dependency_tag() -> str:
-    """Hash of the compiled code this kernel inlines from other modules.
+    """Hash of the compiled code the game and set-up kernels call in other modules.
 
     numba caches a compiled function keyed on its *own* source file only: after a change to the
-    rollout kernel (vehicle_models/maneuvers.py) or the reward kernel, a cached game kernel would keep
-    running the old code. Naming the kernel after a hash of those files gives each version its own
-    cache entry.
+    rollout or lane-change kernels (vehicle_models/maneuvers.py) or the reward kernel, a cached game
+    (or set-up) kernel would keep running the old code. Naming the kernels after a hash of those
+    files gives each version its own cache entry.
     """
     import hashlib
 
@@ -1671,8 +1670,11 @@ def _dependency_tag() -> str:
     return h.hexdigest()[:12]
 
 
-_game_kernel_py.__qualname__ = _game_kernel_py.__name__ = f"_game_kernel_{_dependency_tag()}"
-_game_kernel = njit(cache=True, nogil=True)(_game_kernel_py)
+_TAG = _dependency_tag()
+_game_kernel_py.__qualname__ = _game_kernel_py.__name__ = f"_game_kernel_{_TAG}"
+_game_kernel = njit(cache=True, nogil=True, error_model="numpy")(_game_kernel_py)
+_setup_kernel_py.__qualname__ = _setup_kernel_py.__name__ = f"_setup_kernel_{_TAG}"
+_setup_kernel = njit(cache=True, nogil=True)(_setup_kernel_py)
 
 
 def _quantile_linear(values: Sequence[float], q: float) -> float:

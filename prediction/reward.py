@@ -453,7 +453,8 @@ def reward_parameters(road: Road, config: RewardConfig) -> tuple:
     )
 
 
-@njit(cache=True, nogil=True)
+# The kernels use NumPy's floating-point error model (no zero checks in the loops; the same numbers).
+@njit(cache=True, nogil=True, error_model="numpy")
 def _values_kernel(
     x,
     y,
@@ -510,7 +511,7 @@ def _values_kernel(
                  start, parent, cum, out, bounds)  # fmt: skip
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _values_body(x, y, v, a, owner, length, width, v_des, oxT, oyT, ovT, o_len, o_wid, n_lanes,
                  lane_width, w_coll, w_safe, w_road, w_vel, w_mark, w_comf, env_f, env_tg, gamma, normalise,
                  start, parent, cum, out, bounds):  # fmt: skip  # pragma: no cover - compiled
@@ -563,7 +564,7 @@ def _values_body(x, y, v, a, owner, length, width, v_des, oxT, oyT, ovT, o_len, 
             out[c] = cum[c, n_t - 1] / wsum if normalise else cum[c, n_t - 1]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _near_others(c, s_c, x, y, v, owner, length, width, o_wid, o_ylo, o_yhi, o_xlo, o_xhi, grow_f,
                  env_f, env_tg, near):  # fmt: skip  # pragma: no cover - compiled
     """Write into ``near`` the others whose swept envelope can meet candidate ``c``'s; return how many."""
@@ -592,7 +593,7 @@ def _near_others(c, s_c, x, y, v, owner, length, width, o_wid, o_ylo, o_yhi, o_x
     return n
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _score(c, s_c, p, x, y, v, a, length, width, v_des, oxT, oyT, ovT, o_len, o_wid, near, n_near,
            road_w, inv_lw, w_coll, w_safe, w_road, w_vel, w_mark, w_comf, env_f, env_tg,
            powers, cum, bounds):  # fmt: skip  # pragma: no cover - compiled

@@ -163,6 +163,5 @@ def test_lane_change_progress_is_the_bisection_of_the_quintic_bit_for_bit():
         mid = 0.5 * (lo + hi)
         below = quintic_profile(mid)[0] < frac
         lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    out = np.empty_like(frac)
-    _quintic_progress(frac, out)
+    out = np.array([_quintic_progress(f) for f in frac])
     np.testing.assert_array_equal(out, 0.5 * (lo + hi))

@@ -49,7 +49,9 @@ try:  # numba compiles the rollout kernel; without it the same code runs as (slo
     from numba import njit as _njit
 
     def _jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
+        # NumPy's floating-point error model: a division by zero gives inf/NaN instead of raising, so
+        # the loops carry no zero checks (the same numbers otherwise; callers check the outputs)
+        return _njit(cache=True, nogil=True, error_model="numpy")(fn)
 except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
 
     def _jit(fn):
@@ -269,6 +271,22 @@ def infer_lane_change(
 
 
 @_jit
+def _quintic_progress(frac):  # pragma: no cover - compiled
+    """``τ`` with ``s(τ) = frac`` (:func:`quintic_profile`'s ``s``, the same arithmetic) by bisection on
+    the monotone quintic, 40 halvings (2^-40 in τ)."""
+    lo = 0.0
+    hi = 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)  # in [0, 1]: quintic_profile's clip leaves it as it is
+        t2 = mid * mid
+        if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < frac:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@_jit
 def lane_change_kernel(y, vy, w, n_lanes, min_lateral_speed, out):  # pragma: no cover - compiled
     """:func:`infer_lane_change` on 1-D ``y``, ``vy`` into ``out`` (3, n): ``τ0``, ``y_from``, ``y_to``
     (NaN where no lane change is in progress), element by element with the same arithmetic."""
@@ -300,16 +318,7 @@ def lane_change_kernel(y, vy, w, n_lanes, min_lateral_speed, out):  # pragma: no
         y_from = (from_idx + 0.5) * w
         y_to = (to_idx + 0.5) * w
         frac = min(max((yi - y_from) / (y_to - y_from), 0.0), 1.0)
-        lo = 0.0
-        hi = 1.0
-        for _ in range(40):  # _quintic_progress
-            mid = 0.5 * (lo + hi)
-            t2 = mid * mid
-            if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < frac:
-                lo = mid
-            else:
-                hi = mid
-        tau0 = 0.5 * (lo + hi)
+        tau0 = _quintic_progress(frac)
         if tau0 < 1.0 - 1e-9:
             out[0, i] = tau0
             out[1, i] = y_from
