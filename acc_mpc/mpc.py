@@ -255,7 +255,7 @@ class LongitudinalMPC:
     def _warm_start(self, req: PlanRequest, pm: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         ocp = self.ocp
         x0_rel = np.array([0.0, req.x0[V], req.x0[A]])
-        cold_u = float(np.clip(req.x0[A], -1.0, 0.3))
+        cold_u = float(min(max(req.x0[A], -1.0), 0.3))  # np.clip's number, without its overhead
         if self._prev_w is None or self._prev_time is None:
             return ocp.initial_guess(x0_rel, pm, u=cold_u), None
         shift = req.plan_time - self._prev_time
@@ -264,7 +264,7 @@ class LongitudinalMPC:
         u_prev = self._prev_w[ocp.index.u]
         # commands: piecewise constant on the old grid, sampled at the new steps' midpoints
         mids = ocp.nodes[:-1] + 0.5 * ocp.steps + shift
-        k_old = np.clip(np.searchsorted(ocp.nodes, mids, side="right") - 1, 0, u_prev.size - 1)
+        k_old = np.minimum(np.maximum(np.searchsorted(ocp.nodes, mids, side="right") - 1, 0), u_prev.size - 1)
         u_new = u_prev[k_old]
         guess_slacks = getattr(self.solver, "needs_slack_guess", True)
         w = ocp.primal_from_plan(ocp.rollout(x0_rel, u_new), u_new, pm if guess_slacks else None)

@@ -693,7 +693,7 @@ class SqpRiccati:
                 break
             u = u + dz[:, 3]
             xs = ocp.rollout(x0, u)
-            step_norm = float(np.max(np.abs(dz[:, 3])))
+            step_norm = float(np.abs(dz[:, 3]).max())
             if step_norm < self.tol:
                 converged, status = True, "converged"
                 break

@@ -147,6 +147,11 @@ class TruckPlant:
         self.substep = substep
         self._queue: deque[float] = deque()
         self._grade = 0.0
+        self._constants_of: TruckParams | None = None
+        self._trig_grade = math.nan  # never equal: the first call computes cos and sin
+        self._trig = (1.0, 0.0)
+        self._lag_key: tuple[float, float] | None = None
+        self._lag_alpha = 1.0
         self.reset(0.0, 0.0)
 
     def reset(self, x: float, v: float, a: float = 0.0, grade: float = 0.0) -> TruckState:
@@ -167,14 +172,26 @@ class TruckPlant:
         self.time = 0.0
         return self.state
 
-    def _resist(self, v: float, grade: float) -> float:
-        """Scalar :meth:`TruckParams.resistance_force` (the plant's hot path: plain floats, no NumPy)."""
+    def _constants(self) -> tuple[float, float, float, float]:
+        """``(½·ρ·cdA, m·g, crr, m_eff)`` of the current params (recomputed only when they change),
+        each the very product :meth:`_resist` used to evaluate inline (the same numbers)."""
         p = self.params
+        if self._constants_of is not p:
+            self._k = (0.5 * p.air_density * p.cd_a, p.mass * GRAVITY, p.crr, p.effective_mass)
+            self._constants_of = p
+        return self._k
+
+    def _resist(self, v: float, grade: float) -> float:
+        """Scalar :meth:`TruckParams.resistance_force` (the plant's hot path: plain floats, no NumPy;
+        the grade's cosine and sine kept while the grade stays the same)."""
+        k_drag, mg, crr, _ = self._constants()
+        if grade != self._trig_grade:
+            self._trig = (math.cos(grade), math.sin(grade))
+            self._trig_grade = grade
+        cos_g, sin_g = self._trig
         v = v if v > 0.0 else 0.0
         fade = v / 0.1 if v < 0.1 else 1.0
-        return 0.5 * p.air_density * p.cd_a * v * v + p.mass * GRAVITY * (
-            p.crr * math.cos(grade) * fade + math.sin(grade)
-        )
+        return k_drag * v * v + mg * (crr * cos_g * fade + sin_g)
 
     def _clip_force(self, demand: float, v: float, resist: float) -> float:
         p = self.params
@@ -207,8 +224,11 @@ class TruckPlant:
         self._grade = float(grade)
         n = max(1, int(round(dt / self.substep)))
         h = dt / n
-        alpha = 1.0 - math.exp(-h / p.actuator_lag) if p.actuator_lag > 0 else 1.0
-        m_eff = p.effective_mass
+        if self._lag_key != (h, p.actuator_lag):  # the same substep every call: computed once
+            self._lag_alpha = 1.0 - math.exp(-h / p.actuator_lag) if p.actuator_lag > 0 else 1.0
+            self._lag_key = (h, p.actuator_lag)
+        alpha = self._lag_alpha
+        m_eff = self._constants()[3]
         for _ in range(n):
             resist = self._resist(self._v, grade)
             demand = self._clip_force(m_eff * a_cmd + resist, self._v, resist)
