@@ -324,7 +324,7 @@ class LongitudinalMPC:
             if safety_on and vid in lane:
                 m = slots.gap_mask[h] > 0
                 if m.any():
-                    worst = min(worst, float(np.min((slots.rear[h] - s_rel[1:])[m])))
+                    worst = min(worst, float((slots.rear[h] - s_rel[1:])[m].min()))
         return worst
 
     def _lane_safety_violation(self, w: np.ndarray, slots: SlotSet, req: PlanRequest) -> float:
@@ -333,7 +333,7 @@ class LongitudinalMPC:
         worst = 0.0
         for h, (vid, _, safety_on) in enumerate(slots.used):
             if safety_on and vid in lane:
-                worst = max(worst, float(np.max(w[self.ocp.index.slack[:, self._safe_row[h]]])))
+                worst = max(worst, float(w[self.ocp.index.slack[:, self._safe_row[h]]].max()))
         return worst
 
     # --- fallback -------------------------------------------------------------------------------

@@ -636,9 +636,9 @@ class SqpRiccati:
         rows = out[sl["rows"], :]
         act = out[sl["active"], :] > 0.5
         sig = np.where(self._soft[:, None] & act, np.maximum(-rows, 0.0), 0.0)
-        soft_cost = np.sum(out[sl["rho"], :] * sig + 0.5 * out[sl["R"], :] * sig * sig)
+        soft_cost = (out[sl["rho"], :] * sig + 0.5 * out[sl["R"], :] * sig * sig).sum()
         dvn = xs[-1, 1] - v_ref
-        f = float(np.sum(out[sl["cost"], :]) + soft_cost + w_term * dvn * dvn)
+        f = float(out[sl["cost"], :].sum() + soft_cost + w_term * dvn * dvn)
         return f, rows.T.copy()
 
     def solve(self, w0: np.ndarray, lam0: np.ndarray | None, p: np.ndarray) -> SolveResult:

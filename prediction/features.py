@@ -243,7 +243,7 @@ def latest_motion_features(
             t_in,
         ]
     )
-    return row if bool(np.all(np.isfinite(row))) else None
+    return row if bool(np.isfinite(row).all()) else None
 
 
 def _on_grid(track: Track, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

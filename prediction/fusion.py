@@ -720,7 +720,7 @@ def _rollout_hypotheses(
     else:
         occ = np.zeros(res.y.shape, dtype=bool)
     # the rollout kernel's output: one finiteness check for the batch instead of one per trajectory
-    checked = bool(np.all(np.isfinite(res.x)) and np.all(np.isfinite(res.y)) and np.all(np.isfinite(res.v)))
+    checked = bool(np.isfinite(res.x).all() and np.isfinite(res.y).all() and np.isfinite(res.v).all())
     make_hyp = trusted_hypothesis if checked else Hypothesis
     for c, (vid, m) in enumerate(pairs):
         me = vehicles[rows[c]]

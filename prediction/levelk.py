@@ -576,7 +576,7 @@ class LevelKSolution:
         # the most probable one, in one compiled pass
         spd = int(round(cfg.policies.decision_dt / cfg.dt))
         n_dec = cfg.n_steps // spd
-        width = L * int(np.max(self.first[rows + 1] - self.first[rows]))
+        width = L * int((self.first[rows + 1] - self.first[rows]).max())
         seq_code = np.empty((n, width), dtype=np.int64)
         seq_w = np.empty((n, width))
         seq_n = np.empty(n, dtype=np.int64)

@@ -239,7 +239,7 @@ class Perception:
                 col = (1, 2, 3, 4, 7)[FIELDS.index(f.field)]
                 frame[mask, col] = math.nan if f.kind == "nan" else f.value
         vehicles = [ego]
-        finite = np.all(np.isfinite(frame), axis=1)
+        finite = np.isfinite(frame).all(axis=1)
         for row, ok in zip(frame.tolist(), finite.tolist(), strict=True):
             vid, x, y, v, a, length, width, vy = row
             vid = int(vid)

@@ -411,7 +411,7 @@ def rollout(
         dec = dec[:, None]
     if dec.shape[0] != n_c:
         raise ValueError(f"rollout: decisions has {dec.shape[0]} rows for {n_c} candidates")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(v))):
+    if not (np.isfinite(x).all() and np.isfinite(y).all() and np.isfinite(v).all()):
         raise ValueError("rollout: initial states must be finite")
     if n_steps < 1 or not dt > 0 or not decision_dt > 0:
         raise ValueError("rollout: n_steps ≥ 1, dt > 0 and decision_dt > 0 are required")
@@ -460,7 +460,7 @@ def rollout(
         if initial_acceleration is None
         else np.ascontiguousarray(np.broadcast_to(np.asarray(initial_acceleration, float), (n_c,)))
     )
-    if not np.all(np.isfinite(a_init)):
+    if not np.isfinite(a_init).all():
         raise ValueError("rollout: initial_acceleration must be finite")
     a_w0, a_decay = mp.accel_blend(float(dt)) if initial_acceleration is not None else (0.0, 0.0)
     _rollout_kernel(

@@ -230,6 +230,7 @@ class TargetPrediction:
 _TRAJECTORY_FIELDS = ("t", "x", "y", "v", "lane")
 _HYPOTHESIS_FIELDS = ("vehicle_id", "probability", "trajectory", "length", "width", "maneuver", "in_ego_lane")
 _TARGET_FIELDS = ("vehicle_id", "maneuver_probabilities", "hypotheses", "sequence", "belief")
+_FLOAT_DTYPE, _LANE_DTYPE = np.dtype(float), np.dtype(np.int64)
 
 
 def trusted_trajectory(
@@ -238,11 +239,14 @@ def trusted_trajectory(
     """A :class:`Trajectory` of arrays known valid — 1-D, equal lengths, finite, ``t`` strictly
     increasing — made read-only in place (pass arrays nobody else writes), without re-validating."""
     obj = object.__new__(Trajectory)
+    d = obj.__dict__
     for name, arr in zip(_TRAJECTORY_FIELDS, (t, x, y, v, lane), strict=True):
-        arr = np.asarray(arr, dtype=np.int64 if name == "lane" else float)
+        want = _LANE_DTYPE if name == "lane" else _FLOAT_DTYPE
+        if type(arr) is not np.ndarray or arr.dtype != want:
+            arr = np.asarray(arr, dtype=want)
         if arr.flags.writeable:
             arr.setflags(write=False)
-        object.__setattr__(obj, name, arr)
+        d[name] = arr
     return obj
 
 
