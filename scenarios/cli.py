@@ -256,6 +256,18 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------
 # evaluate: closed-loop fuel-saving evaluation (library: scenarios.evaluate)
 # ------------------------------------------------------------------------------------------------
+def _add_set_option(p: argparse.ArgumentParser) -> None:
+    """``--set CONTROLLER.OPTION=VALUE``, which `evaluate` and `stress` share."""
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="CONTROLLER.OPTION=VALUE",
+        help="a controller option, e.g. mpc-levelk.predict_every=2 or mpc-cv.time_gap=2.0 (repeatable; "
+        "values are read as TOML: numbers, true/false, quoted strings)",
+    )
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     """The options `evaluate` and `stress` share: how runs execute, resume, and the fusion model."""
     p.add_argument(
@@ -320,14 +332,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick", action="store_true", help="smoke run: every scenario at a quarter of its distance"
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="CONTROLLER.OPTION=VALUE",
-        help="a controller option, e.g. mpc-levelk.predict_every=2 or mpc-cv.time_gap=2.0 (repeatable; "
-        "values are read as TOML: numbers, true/false, quoted strings)",
-    )
+    _add_set_option(p)
     # issue 8: the SUMO co-simulation (docs/sumo.md)
     p.add_argument(
         "--simulator",
@@ -463,6 +468,7 @@ def _add_stress(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", default="out/stress", help="output folder (default out/stress)")
     _add_run_options(p)
+    _add_set_option(p)
     p.add_argument(
         "--sensor",
         choices=("ideal", "realistic"),

@@ -880,10 +880,12 @@ def run_stress(
     command: str = "",
     start: int = 0,
     simulator: str = "project",
+    controller_options: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> StressResult:
     """Draw cases ``start … start+n−1`` and run every controller through each (see the module
     docstring), in the project's simulator or (``simulator="sumo"``, issue 8) in SUMO. Prints
-    nothing except the optional tqdm progress bar (stderr)."""
+    nothing except the optional tqdm progress bar (stderr). ``controller_options``: per controller,
+    options other than its defaults (``--set``; written into ``stress.json``)."""
     from scenarios.evaluate import RUNS_DIR, _atomic_json, _dispatch, finished_run, plan_runs
 
     if n < 1:
@@ -923,6 +925,7 @@ def run_stress(
         seed=0,
         options=SimOptions(),
         model=model,
+        controller_options=controller_options,
         simulator=simulator,
     )
     rows: dict[str, dict[str, Any]] = {}
@@ -976,6 +979,7 @@ def run_stress(
         "simulator": simulator,
         "criterion": {k: getattr(crit, k) for k in crit.__dataclass_fields__},
         "controllers": controllers,
+        "controller_options": {k: dict(v) for k, v in (controller_options or {}).items()},
         "runs_planned": len(specs),
         "runs_finished": len(all_rows),
         "draw_wall_s": draw_s,
@@ -1098,9 +1102,10 @@ def summary_markdown(doc: Mapping[str, Any]) -> str:
 
 def stress_command(args: Any, command: str = "") -> StressResult:
     """``levelk-acc stress`` from parsed arguments (see scenarios.cli)."""
-    from scenarios.evaluate import resolve_model
+    from scenarios.evaluate import parse_controller_options, resolve_model
 
     controllers = parse_stress_controllers(args.controllers)
+    controller_options = parse_controller_options(getattr(args, "set", []) or [], controllers)
     model, _source = resolve_model(args, controllers)
     return run_stress(
         args.n,
@@ -1118,6 +1123,7 @@ def stress_command(args: Any, command: str = "") -> StressResult:
         command=command,
         start=args.start,
         simulator=getattr(args, "simulator", "project"),
+        controller_options=controller_options,
     )
 
 

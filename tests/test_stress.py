@@ -303,6 +303,47 @@ def test_cli_stress_then_evaluate_replays_a_case_exactly(tmp_path, capsys):
         assert replayed[key] == row[key], key
 
 
+def test_cli_stress_runs_a_controller_with_other_options(tmp_path, capsys):
+    """``--set`` reaches the runs (a longer time gap keeps a larger gap) and is written into
+    stress.json; a wrong one is a one-line error before anything runs."""
+    gaps = {}
+    for label, extra in (("default", []), ("gap", ["--set", "cth.time_gap=2.5"])):
+        out = tmp_path / label
+        argv = [
+            "stress",
+            "--n",
+            "1",
+            "--start",
+            "5",
+            "--controllers",
+            "cth",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+        assert main([*argv, *extra]) == 0
+        with (out / "cases.csv").open() as fh:
+            gaps[label] = float(next(csv.DictReader(fh))["min_gap_m"])
+        doc = json.loads((out / "stress.json").read_text())
+        assert doc["controller_options"] == ({"cth": {"time_gap": 2.5}} if extra else {})
+    assert gaps["gap"] > gaps["default"]
+    capsys.readouterr()
+    argv = [
+        "stress",
+        "--n",
+        "1",
+        "--controllers",
+        "cth",
+        "--set",
+        "mpc-cv.time_gap=2",
+        "--out",
+        str(tmp_path / "x"),
+    ]
+    assert main([*argv, "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not among the evaluated controllers" in err and len(err.splitlines()) == 1
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
