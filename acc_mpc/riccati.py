@@ -295,7 +295,8 @@ def solve_ocp_qp(A, B, H, g, HN, gN, c0, J, rho, R, soft, active, tol, max_iter)
             break
         # --- condensed stage Hessians and factorisation --------------------------------------
         for k in range(n):
-            # the 16 sums in registers (the same terms in the same order as through memory)
+            # the 16 sums in registers (the same terms in the same order as through memory; spelled
+            # out, since a loop over a small array would keep them in memory again)
             q00, q01, q02, q03 = H[k, 0, 0], H[k, 0, 1], H[k, 0, 2], H[k, 0, 3]
             q10, q11, q12, q13 = H[k, 1, 0], H[k, 1, 1], H[k, 1, 2], H[k, 1, 3]
             q20, q21, q22, q23 = H[k, 2, 0], H[k, 2, 1], H[k, 2, 2], H[k, 2, 3]
