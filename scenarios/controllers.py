@@ -19,8 +19,9 @@ Prediction rate (``mpc-levelk`` option ``predict_every``, default :data:`DEFAULT
     its trajectories. What is *not* held: the MPC's own measured safety row (the vehicles occupying
     the lane now and their stopped-equivalent distance) is rebuilt from the current perception every
     cycle, and a target the cached prediction lacks (a vehicle that just came into view) triggers a
-    fresh prediction at once. ``predict_every = 1`` predicts every cycle. The default and its
-    measured justification (default suite, fuel and safety with 1 and 2): docs/performance.md.
+    fresh prediction at once. ``predict_every = 1`` predicts every cycle. The default (8: 2.5 Hz)
+    and its measured justification (default suite and the three stress sweeps at 20, 10, 5 and
+    2.5 Hz: fuel, safety, speed): docs/performance.md.
     Set it with ``ControllerSpec("mpc-levelk", options={"predict_every": 1})`` or
     ``evaluate(..., controller_options={"mpc-levelk": {"predict_every": 1}})``.
 """
@@ -47,7 +48,7 @@ __all__ = [
 CONTROLLER_NAMES: tuple[str, ...] = ("cth", "mpc-cv", "mpc-levelk", "mpc-oracle")
 DEFAULT_CONTROLLERS: tuple[str, ...] = CONTROLLER_NAMES
 DEFAULT_PREDICT_EVERY = (
-    4  # control cycles per prediction of mpc-levelk: 5 Hz at the 50 ms cycle (docs/performance.md)
+    8  # control cycles per prediction of mpc-levelk: 2.5 Hz at the 50 ms cycle (docs/performance.md)
 )
 DEFAULT_LEVELK_SCOPE = "all"  # which targets get a level-k prior (prediction.fusion.FusedPredictor)
 
