@@ -43,6 +43,9 @@ __all__ = [
     "TargetPrediction",
     "Trajectory",
     "lane_occupancy",
+    "trusted_hypothesis",
+    "trusted_target_prediction",
+    "trusted_trajectory",
 ]
 
 # A vehicle counts as occupying a lane when its body overlaps the lane by more than this (m): a cut-in
