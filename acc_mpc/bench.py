@@ -231,7 +231,7 @@ def stage_function_timing(evaluations: int = 2000, seed: int = 0) -> dict[str, o
     (:mod:`acc_mpc.codegen`) and in CasADi's virtual machine, on the same random inputs, and whether
     the two outputs are the same bit for bit. ``compiled`` is False where no compiler was usable
     (both figures are then the virtual machine's)."""
-    from acc_mpc.codegen import compiled
+    from acc_mpc.codegen import bind_buffer, compiled
 
     fn = LongitudinalMPC().ocp.stage_function
     fast = compiled(fn)
@@ -242,10 +242,7 @@ def stage_function_timing(evaluations: int = 2000, seed: int = 0) -> dict[str, o
     outputs = []
     for name, f in (("compiled", fast), ("virtual_machine", fn)):
         out = np.zeros((f.size1_out(0), f.size2_out(0)), order="F")
-        buffer, evaluate = f.buffer()
-        buffer.set_arg(0, memoryview(z.reshape(-1, order="F")))
-        buffer.set_arg(1, memoryview(p.reshape(-1, order="F")))
-        buffer.set_res(0, memoryview(out.reshape(-1, order="F")))
+        _buffer, evaluate = bind_buffer(f, [z, p], out)
         times = np.empty(evaluations)
         for i in range(evaluations):
             t0 = time.perf_counter()

@@ -33,7 +33,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CFLAGS", "cache_folder", "compiled"]
+__all__ = ["CFLAGS", "bind_buffer", "cache_folder", "compiled"]
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _warned: set[str] = set()
@@ -126,3 +126,20 @@ def compiled(fn: ca.Function) -> ca.Function:
         _warn(f"{library.name} does not reproduce the virtual machine's numbers")
         return fn
     return out
+
+
+def bind_buffer(fn: ca.Function, args: list[np.ndarray], result: np.ndarray):
+    """``fn`` evaluated in place on fixed arrays through CasADi's buffer interface: returns
+    ``(buffer, evaluate)``; each ``evaluate()`` reads ``args`` and writes ``result`` (one output),
+    with no conversions. The arrays are bound by memory, column-major as CasADi stores matrices, so
+    they must be contiguous that way (1-D, or Fortran-ordered); keep ``buffer`` and them alive."""
+    buffer, evaluate = fn.buffer()
+    for i, arr in enumerate([*args, result]):
+        flat = arr.reshape(-1, order="F")
+        if not np.shares_memory(flat, arr):
+            raise ValueError("bind_buffer: arrays must be 1-D or Fortran-contiguous (bound by memory)")
+        if i < len(args):
+            buffer.set_arg(i, memoryview(flat))
+        else:
+            buffer.set_res(0, memoryview(flat))
+    return buffer, evaluate

@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from acc_mpc.codegen import bind_buffer, compiled
 from acc_mpc.ocp import OCP
 
 __all__ = ["NlpsolSolver", "SolveResult", "SqpOsqp", "make_solver"]
@@ -140,10 +141,7 @@ class SqpOsqp:
         self._w_buf = np.zeros(ocp.n_w)
         self._p_buf = np.zeros(ocp.p_size)
         self._out_buf = np.zeros(int(self._cuts[-1]))
-        self._buffer, self._evaluate = self._data.buffer()
-        self._buffer.set_arg(0, memoryview(self._w_buf))
-        self._buffer.set_arg(1, memoryview(self._p_buf))
-        self._buffer.set_res(0, memoryview(self._out_buf))
+        self._buffer, self._evaluate = bind_buffer(self._data, [self._w_buf, self._p_buf], self._out_buf)
         self._lbx_b = ocp.lbx[bounded]
         self._ubx_b = ocp.ubx[bounded]
         self._n_rows = ocp.n_g + len(bounded)
@@ -561,7 +559,6 @@ class SqpRiccati:
         if ocp.smooth_fuel:
             raise ValueError("SqpRiccati needs MPCConfig.fuel_form='epigraph'")
         from acc_mpc import riccati
-        from acc_mpc.codegen import compiled
 
         self._qp = riccati.solve_ocp_qp
         self.ocp = ocp
@@ -582,10 +579,7 @@ class SqpRiccati:
         self._out = np.zeros((ocp.n_stage_out, n), order="F")
         # the stage function as compiled C where a compiler is available (the same numbers: codegen.py)
         self._stage_fn = compiled(ocp.stage_function)  # kept: the buffer evaluates it
-        self._buffer, self._evaluate = self._stage_fn.buffer()
-        self._buffer.set_arg(0, memoryview(self._z.reshape(-1, order="F")))
-        self._buffer.set_arg(1, memoryview(self._pm.reshape(-1, order="F")))
-        self._buffer.set_res(0, memoryview(self._out.reshape(-1, order="F")))
+        self._buffer, self._evaluate = bind_buffer(self._stage_fn, [self._z, self._pm], self._out)
         m = ocp.rows.m
         self._m = m
         sl = ocp.stage_outputs

@@ -643,16 +643,10 @@ def _levelk_hypotheses(
 
 
 def _reweighted(h: Hypothesis, probability: float) -> Hypothesis:
-    """``h`` with another probability. ``h`` is a validated hypothesis, so only the probability needs
-    checking: the copy skips re-validating the trajectory and occupancy (a dozen per cycle)."""
-    if not (math.isfinite(probability) and 0.0 <= probability <= 1.0):
-        return Hypothesis(
-            h.vehicle_id, probability, h.trajectory, h.length, h.width, h.maneuver, h.in_ego_lane
-        )
-    obj = object.__new__(Hypothesis)
-    obj.__dict__.update(h.__dict__)
-    object.__setattr__(obj, "probability", probability)
-    return obj
+    """``h`` with another probability (``h`` is valid: only the probability is checked)."""
+    return trusted_hypothesis(
+        h.vehicle_id, probability, h.trajectory, h.length, h.width, h.maneuver, h.in_ego_lane
+    )
 
 
 def _capped(hyps: list[Hypothesis]) -> tuple[Hypothesis, ...]:
@@ -660,12 +654,7 @@ def _capped(hyps: list[Hypothesis]) -> tuple[Hypothesis, ...]:
     total = sum(h.probability for h in hyps)
     if total <= 1.0:
         return tuple(hyps)
-    return tuple(
-        Hypothesis(
-            h.vehicle_id, h.probability / total, h.trajectory, h.length, h.width, h.maneuver, h.in_ego_lane
-        )
-        for h in hyps
-    )
+    return tuple(_reweighted(h, h.probability / total) for h in hyps)
 
 
 def _rollout_hypotheses(

@@ -439,12 +439,13 @@ class LevelKSolution:
 
     def trajectory(self, level: int, candidate: int) -> Trajectory:
         """Rollout of one candidate at one level (absolute times)."""
-        return _trajectory(
+        # copies: the rollouts live in a workspace the next game reuses (``t`` is this solution's own)
+        return trusted_trajectory(
             self.t,
-            self.x[level, candidate],
-            self.y[level, candidate],
-            self.v[level, candidate],
-            self.lane[level, candidate],
+            self.x[level, candidate].copy(),
+            self.y[level, candidate].copy(),
+            self.v[level, candidate].copy(),
+            self.lane[level, candidate].copy(),
         )
 
     def policy_of(self, vehicle_id: int, level: int) -> Policy:
@@ -1054,33 +1055,6 @@ def _float_params(cfg: LevelKConfig, road) -> np.ndarray:
         ],
         dtype=float,
     )
-
-
-_TRAJECTORY_FIELDS = ("t", "x", "y", "v", "lane")
-_FAST_TRAJECTORY = tuple(f.name for f in dataclasses.fields(Trajectory)) == _TRAJECTORY_FIELDS
-
-
-def _trajectory(
-    t: np.ndarray, x: np.ndarray, y: np.ndarray, v: np.ndarray, lane: np.ndarray, copy: bool = True
-) -> Trajectory:
-    """A :class:`Trajectory` of game output, built without re-validating it.
-
-    ``Trajectory.__post_init__`` re-checks finiteness and monotonic time with a dozen small NumPy
-    calls (≈ 60 µs here, more than the rest of a target's prediction); game rollouts are finite and
-    on a strictly increasing grid by construction (finite inputs, dt > 0). The arrays are copied
-    unless ``copy`` is False (they must then be fresh arrays nobody else writes: never views of a
-    reused workspace) and made read-only, as the constructor would.
-    Falls back to the validating constructor if ``Trajectory`` ever changes its fields.
-    """
-    if not _FAST_TRAJECTORY:  # pragma: no cover - only if roles.Trajectory changes
-        return Trajectory(t=t, x=x, y=y, v=v, lane=lane)
-    obj = object.__new__(Trajectory)
-    for name, arr in zip(_TRAJECTORY_FIELDS, (t, x, y, v, lane), strict=True):
-        if copy or arr.flags.writeable:
-            arr = np.array(arr, dtype=np.int64 if name == "lane" else float, copy=copy)
-            arr.setflags(write=False)
-        object.__setattr__(obj, name, arr)
-    return obj
 
 
 def _missing(vehicle_id: int, scene: Scene) -> int:

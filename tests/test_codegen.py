@@ -84,3 +84,25 @@ def test_bench_mpc_times_the_stage_function_both_ways(cache):
     assert fig["same_numbers"] is True and fig["evaluations"] == 30
     assert fig["compiled_us_p50"] > 0 and fig["virtual_machine_us_p50"] > 0
     assert fig["compiled"] is (shutil.which(os.environ.get("CC", "cc")) is not None)
+
+
+def test_bind_buffer_evaluates_in_place_and_refuses_copies():
+    """The buffer reads and writes the given arrays themselves; an array that would be bound through a
+    copy (C-ordered 2-D) is refused instead of silently evaluating on stale memory."""
+    import casadi as ca
+    import numpy as np
+
+    from acc_mpc.codegen import bind_buffer
+
+    x = ca.SX.sym("x", 2, 3)
+    fn = ca.Function("twice", [x], [2 * x])
+    arg = np.asfortranarray(np.arange(6.0).reshape(2, 3))
+    out = np.zeros((2, 3), order="F")
+    _buffer, evaluate = bind_buffer(fn, [arg], out)
+    evaluate()
+    np.testing.assert_array_equal(out, 2 * arg)
+    arg[:] = 1.0  # new values in the same memory: the next evaluation sees them
+    evaluate()
+    np.testing.assert_array_equal(out, np.full((2, 3), 2.0))
+    with pytest.raises(ValueError, match="Fortran-contiguous"):
+        bind_buffer(fn, [np.zeros((2, 3))], out)

@@ -294,10 +294,9 @@ def trusted_target_prediction(
     probs = maneuver_probabilities
     values = list(probs.values())
     if (
-        len(probs) != len(MANEUVER_LABELS)
+        tuple(probs) != MANEUVER_LABELS
         or not all(math.isfinite(p) and p >= -1e-12 for p in values)
         or abs(sum(values) - 1.0) > 1e-6
-        or tuple(probs) != MANEUVER_LABELS
     ):
         belief = {} if belief is None else belief
         return TargetPrediction(vehicle_id, probs, tuple(hypotheses), sequence, belief)
