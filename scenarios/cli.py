@@ -574,10 +574,12 @@ def _add_fingerprint(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser(
         "fingerprint",
-        help="hash the closed loop's series of 39 short runs; --compare tells whether a change altered them",
+        help="hash every closed-loop number of the default suite's runs (and one SUMO run); --compare "
+        "tells whether a change altered any",
         description=fingerprint.__doc__.split("\n\n")[0] + " Runs the default suite and the bench "
-        "scenario under mpc-cv, mpc-levelk and mpc-oracle and writes one SHA-256 per run; with "
-        "--compare, exit status 1 when any run differs.",
+        "scenario under cth, mpc-cv, mpc-levelk and mpc-oracle for their full durations (and, where SUMO "
+        "is installed, one SUMO merge record) and writes one SHA-256 per run over its series, faults and "
+        "metrics, and one over the evaluation's figures; with --compare, exit status 1 when any differs.",
     )
     fingerprint.add_arguments(p)
     p.set_defaults(func=fingerprint.run)
