@@ -5,6 +5,7 @@ suite, the CLI — and, without SUMO, the message that says how to install it.""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 
@@ -438,3 +439,76 @@ def test_a_records_own_faults_apply_in_sumo_and_the_time_limit_is_restored():
     kinds = {f.kind for f in res.faults}
     assert {"dropout", "solver_timeout"} <= kinds, kinds
     assert inner.mpc.solver.time_limit_ms is None  # the run ended inside the window: restored
+
+
+class _Recorder:
+    """A cth controller that keeps every observation it is given (the road and grade the truck is told)."""
+
+    def __init__(self):
+        self.inner = build_controller(ControllerSpec("cth"))
+        self.name = "cth"
+        self.needs_true_future = False
+        self.observations: list = []
+
+    def reset(self):
+        self.inner.reset()
+        self.observations.clear()
+
+    def step(self, obs):
+        self.observations.append(obs)
+        return self.inner.step(obs)
+
+
+@needs_sumo
+@pytest.mark.xfail(strict=True, reason="the SUMO loop tells the truck a bare road: no lane end, no grade")
+def test_sumo_tells_the_truck_the_merge_lane_end():
+    """In SUMO, as in the project's simulator, the truck's perception (and so its predictor) is told
+    where the ramp lane ends, in the run's own frame."""
+    from scenarios.sumo import run_sumo_scenario
+    from scenarios.sumo_suite import SumoDemand, SumoScenario
+
+    # a record: the truck starts at the record's x = 0, so the lane end is the record's own
+    sc = dataclasses.replace(_cut_in(duration=3.0, distance=150.0), merge=MergeSpec(lane=0, end=400.0))
+    rec = _Recorder()
+    res = run_sumo_scenario(sc, rec)
+    assert res.collision is None
+    road = rec.observations[0].scene.road
+    np.testing.assert_allclose(road.lane_ends[0], 400.0, atol=1e-6)
+    assert math.isinf(road.lane_ends[1]) and math.isinf(road.lane_ends[2])
+
+    # SUMO-native traffic: the truck's start is chosen at run time, the lane end moves with it
+    native = SumoScenario(
+        title="sumo native merge",
+        description="flows and a lane drop",
+        distance=200.0,
+        duration=2.0,
+        road=RoadSpec(n_lanes=2, lane_width=LANE_W, speed_limit=27.8),
+        ego=EgoSpec(lane=1, speed=20.0, set_speed=22.0),
+        merge=MergeSpec(lane=0, end=600.0),
+        sumo=SumoDemand(flow_per_lane=900.0, ramp_flow=300.0, warmup=20.0, n_types=4),
+    )
+    rec = _Recorder()
+    res = run_sumo_scenario(native, rec)
+    assert res.collision is None
+    end = rec.observations[0].scene.road.lane_ends[0]
+    # the truck joins within ±150 m of SumoOptions.native_insert_at, the lane ends 600 m past that point
+    assert 600.0 - 150.0 - 1e-6 <= end <= 600.0 + 150.0 + 1e-6
+    assert math.isinf(rec.observations[0].scene.road.lane_ends[1])
+
+
+@needs_sumo
+@pytest.mark.xfail(strict=True, reason="the SUMO loop refuses a grade profile and drives the plant flat")
+def test_sumo_drives_the_truck_on_the_scenarios_grade():
+    """The controller and the plant get the scenario's grade at the truck's position, as in the
+    project's simulator (SUMO's own network stays flat: only its HBEFA fuel figure ignores the grade)."""
+    from scenarios.simulator import grade_at
+    from scenarios.sumo import run_sumo_scenario
+
+    sc = dataclasses.replace(_cut_in(duration=3.0, distance=150.0), grade_profile=((0.0, 0.0), (100.0, 0.02)))
+    rec = _Recorder()
+    res = run_sumo_scenario(sc, rec)
+    assert res.collision is None
+    for obs in rec.observations:
+        np.testing.assert_allclose(obs.grade, grade_at(sc.grade_profile, obs.scene.ego.x), atol=1e-12)
+    np.testing.assert_allclose(res.fine["grade"], [grade_at(sc.grade_profile, x) for x in res.fine["x"]])
+    assert res.series["grade"][-1] > 0.0
