@@ -9,6 +9,14 @@ without touching the others. Each role is a small :class:`typing.Protocol` with 
 * :class:`Controller` **steps**: ``step(observation) → Command`` once per control cycle.
 * :class:`~vehicle_models.fuel.FuelModel` gives a **fuel rate** (g/s) from speed, acceleration, grade.
 
+Optional roles a controller (or its predictor) may also play; the simulator asks for them with
+``isinstance`` and does without them otherwise:
+
+* :class:`FaultInjectable` — ``fail_next(n, reason)``: its next solves fail (fault injection).
+* :class:`TimeLimited` — ``set_time_limit(ms)``: a solve time limit from now on (fault injection).
+* :class:`UsesPredictor` — a ``predictor`` attribute (the predictor it plans with, or ``None``).
+* :class:`CountsPredictionRefreshes` — a predictor's ``refreshes``: fresh predictions since ``reset``.
+
 Data types (frozen dataclasses, SI units, times in seconds on the scene's clock):
 
 * :class:`Trajectory` — sampled positions, speeds and lanes of one vehicle.
@@ -36,12 +44,16 @@ from vehicle_models.scene import Road, Scene, lane_overlap
 __all__ = [
     "Command",
     "Controller",
+    "CountsPredictionRefreshes",
+    "FaultInjectable",
     "Hypothesis",
     "Observation",
     "Predictor",
     "ScenePrediction",
     "TargetPrediction",
+    "TimeLimited",
     "Trajectory",
+    "UsesPredictor",
     "lane_occupancy",
     "trusted_hypothesis",
     "trusted_target_prediction",
@@ -398,3 +410,46 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
     def step(self, observation: Observation) -> Command: ...
+
+
+@runtime_checkable
+class FaultInjectable(Protocol):
+    """Optional role of a :class:`Controller`: its solver can be made to fail on purpose.
+
+    ``fail_next(n, reason)`` makes the next ``n`` solves report failure with ``reason``; the controller
+    answers with its own fallback (``Command.fallback`` set), as for any failed solve. The simulator's
+    ``solver_failure`` / ``solver_random_failure`` faults call it before a step; a controller without it
+    is unaffected (the fault is recorded as not applied).
+    """
+
+    def fail_next(self, n: int = 1, reason: str = "injected fault") -> None: ...
+
+
+@runtime_checkable
+class TimeLimited(Protocol):
+    """Optional role of a :class:`Controller`: a wall-clock limit per solve.
+
+    ``set_time_limit(ms)`` sets the limit (ms) from now on; ``None`` restores the configured one. The
+    simulator's ``solver_timeout`` fault sets it for the fault's window and restores it after the run;
+    a controller without it is unaffected (the fault is recorded as not applied).
+    """
+
+    def set_time_limit(self, ms: float | None) -> None: ...
+
+
+@runtime_checkable
+class UsesPredictor(Protocol):
+    """Optional role of a :class:`Controller`: ``predictor`` is the :class:`Predictor` it plans with
+    (``None`` for a controller that has none, such as the oracle)."""
+
+    predictor: Predictor | None
+
+
+@runtime_checkable
+class CountsPredictionRefreshes(Protocol):
+    """Optional role of a :class:`Predictor` that reuses its last prediction on some calls (a
+    prediction-rate wrapper): ``refreshes`` counts the fresh predictions since ``reset`` (``None``
+    when it does not count). The simulator reads it after each step and times only the cycles that
+    predicted afresh (``predict_ms`` is NaN on the others)."""
+
+    refreshes: int | None
