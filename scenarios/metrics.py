@@ -1,6 +1,6 @@
 """Metrics of closed-loop runs: fuel, travel, safety, comfort, timing.
 
-Per run (:func:`run_metrics`, from a :class:`~scenarios.simulator.RunResult`):
+Per run (:func:`run_metrics`, from a :class:`~scenarios.sim.result.RunResult`):
 
 * **Fuel** from the *evaluation* model (:class:`vehicle_models.fuel.CirclesFuelModel`, not any
   controller's planning model), integrated with the trapezoid rule over the plant's 10 ms samples up
@@ -39,7 +39,7 @@ from vehicle_models.fuel import CirclesFuelModel, FuelModel
 from vehicle_models.physics import time_gap, time_to_collision
 
 if TYPE_CHECKING:
-    from scenarios.simulator import RunResult
+    from scenarios.sim.result import RunResult
 
 __all__ = [
     "BASELINE",
