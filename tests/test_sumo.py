@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from scenarios.controllers import ControllerSpec, build_controller
-from scenarios.simulator import SimOptions
+from scenarios.sim import SimOptions
 from scenarios.suite import EgoSpec, EventSpec, MergeSpec, RoadSpec, Scenario, VehicleSpec
 from scenarios.sumo import sumo_available, sumo_fuel_to
 from vehicle_models import units
@@ -62,7 +62,7 @@ def test_sumo_fuel_integral_closed_form():
 def test_without_sumo_the_option_says_how_to_install(monkeypatch, capsys, tmp_path):
     from scenarios.cli import main
 
-    monkeypatch.setattr("scenarios.sumo._binary", lambda name: None)
+    monkeypatch.setattr("scenarios.sumo.backend.sumo_binary", lambda name: None)
     status = main(["evaluate", "--simulator", "sumo", "--controllers", "cth", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert status == 2
@@ -73,7 +73,7 @@ def test_without_sumo_the_option_says_how_to_install(monkeypatch, capsys, tmp_pa
 def test_without_sumo_the_stress_option_says_how_to_install(monkeypatch, capsys, tmp_path):
     from scenarios.cli import main
 
-    monkeypatch.setattr("scenarios.sumo._binary", lambda name: None)
+    monkeypatch.setattr("scenarios.sumo.backend.sumo_binary", lambda name: None)
     status = main(
         ["stress", "--n", "2", "--simulator", "sumo", "--controllers", "cth", "--out", str(tmp_path)]
     )
@@ -85,7 +85,7 @@ def test_without_sumo_the_stress_option_says_how_to_install(monkeypatch, capsys,
 
 
 def test_sumo_suite_file_is_strict(tmp_path):
-    from scenarios.sumo_suite import load_sumo_scenarios, load_sumo_suite
+    from scenarios.sumo.suite import load_sumo_scenarios, load_sumo_suite
 
     suite = load_sumo_suite()
     assert len(suite) >= 3
@@ -297,7 +297,7 @@ def test_sumo_cut_ins_move_the_level_k_beliefs():
     """Dense SUMO-native traffic with assertive lane changers: vehicles cut in ahead of the truck and
     the level-k belief over the level of at least one of them moves off uniform."""
     from scenarios.sumo import run_sumo_scenario
-    from scenarios.sumo_suite import load_sumo_suite
+    from scenarios.sumo.suite import load_sumo_suite
 
     sc = next(s for s in load_sumo_suite() if s.title == "SUMO: dense traffic, assertive lane changers")
     controller = build_controller(_levelk_spec())
@@ -314,7 +314,7 @@ def test_sumo_cut_ins_move_the_level_k_beliefs():
 @needs_sumo
 def test_native_sumo_traffic_runs():
     from scenarios.sumo import run_sumo_scenario
-    from scenarios.sumo_suite import SumoDemand, SumoScenario
+    from scenarios.sumo.suite import SumoDemand, SumoScenario
 
     sc = SumoScenario(
         title="sumo native tiny",
@@ -465,7 +465,7 @@ def test_sumo_tells_the_truck_the_merge_lane_end():
     """In SUMO, as in the project's simulator, the truck's perception (and so its predictor) is told
     where the ramp lane ends, in the run's own frame."""
     from scenarios.sumo import run_sumo_scenario
-    from scenarios.sumo_suite import SumoDemand, SumoScenario
+    from scenarios.sumo.suite import SumoDemand, SumoScenario
 
     # a record: the truck starts at the record's x = 0, so the lane end is the record's own
     sc = dataclasses.replace(_cut_in(duration=3.0, distance=150.0), merge=MergeSpec(lane=0, end=400.0))
@@ -501,7 +501,7 @@ def test_sumo_tells_the_truck_the_merge_lane_end():
 def test_sumo_drives_the_truck_on_the_scenarios_grade():
     """The controller and the plant get the scenario's grade at the truck's position, as in the
     project's simulator (SUMO's own network stays flat: only its HBEFA fuel figure ignores the grade)."""
-    from scenarios.simulator import grade_at
+    from scenarios.sim import grade_at
     from scenarios.sumo import run_sumo_scenario
 
     sc = dataclasses.replace(_cut_in(duration=3.0, distance=150.0), grade_profile=((0.0, 0.0), (100.0, 0.02)))
