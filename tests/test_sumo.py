@@ -460,7 +460,6 @@ class _Recorder:
 
 
 @needs_sumo
-@pytest.mark.xfail(strict=True, reason="the SUMO loop tells the truck a bare road: no lane end, no grade")
 def test_sumo_tells_the_truck_the_merge_lane_end():
     """In SUMO, as in the project's simulator, the truck's perception (and so its predictor) is told
     where the ramp lane ends, in the run's own frame."""
@@ -497,7 +496,6 @@ def test_sumo_tells_the_truck_the_merge_lane_end():
 
 
 @needs_sumo
-@pytest.mark.xfail(strict=True, reason="the SUMO loop refuses a grade profile and drives the plant flat")
 def test_sumo_drives_the_truck_on_the_scenarios_grade():
     """The controller and the plant get the scenario's grade at the truck's position, as in the
     project's simulator (SUMO's own network stays flat: only its HBEFA fuel figure ignores the grade)."""
@@ -510,5 +508,7 @@ def test_sumo_drives_the_truck_on_the_scenarios_grade():
     assert res.collision is None
     for obs in rec.observations:
         np.testing.assert_allclose(obs.grade, grade_at(sc.grade_profile, obs.scene.ego.x), atol=1e-12)
-    np.testing.assert_allclose(res.fine["grade"], [grade_at(sc.grade_profile, x) for x in res.fine["x"]])
+    # each 10 ms plant substep integrates on the grade where it starts
+    fine = res.fine
+    np.testing.assert_allclose(fine["grade"][1:], [grade_at(sc.grade_profile, x) for x in fine["x"][:-1]])
     assert res.series["grade"][-1] > 0.0

@@ -78,6 +78,12 @@ Fuel, twice
     ``emissions.volumetric-fuel`` option is off), integrated here over the steps up to the scenario
     distance (``sumo_fuel_g``). Both get the same kinetic-energy correction in the report.
 
+Grade and map features
+    The scenario's grade profile drives the plant and the controller, as in the project's simulator;
+    SUMO's generated network is flat, so SUMO's own fuel figure ignores the grade (the run's warnings
+    say so). The truck's perception is told the road with its merge lane's end in the run's frame
+    (:func:`scenarios.sumo.world.sumo_road`).
+
 The oracle's true future in SUMO
     Every :attr:`SimOptions.oracle_refresh` s the main simulation saves its state (``saveState``, RNG
     included, full precision) and a *second* SUMO (``traci``, its own process) loads it and runs

@@ -86,8 +86,6 @@ def run_sumo_scenario(
     opts = options or SimOptions()
     sopts = sumo_options or SumoOptions()
     native = getattr(scenario, "sumo", None)
-    if any(abs(g) > 0 for _, g in scenario.grade_profile):
-        raise ValueError("SUMO co-simulation: grade profiles are not supported (the generated road is flat)")
     if scenario.replay is not None:
         raise ValueError("SUMO co-simulation: replay scenarios have no SUMO driver (the leader is recorded)")
     backend = choose_backend(sopts.backend)
@@ -134,6 +132,9 @@ def _run(
     network = build_network(road_spec.n_lanes, lane_w, road_spec.speed_limit, length, folder, merge)
     sumo_seed = int(seed) * 1_000_003 + int(scenario.seed)
     warnings: list[str] = []
+    if any(abs(g) > 0 for _, g in scenario.grade_profile):
+        # the plant and the controller drive on the scenario's grade; SUMO's generated road is flat
+        warnings.append("SUMO's network is flat: its fuel figure (sumo_fuel_g) ignores the scenario's grade")
     if native is not None:
         demand = write_native_demand(scenario, native, seed, network, folder, opts, sopts)
     else:
@@ -165,7 +166,7 @@ def _run(
             api.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_OFF)
         if is_oracle:
             oracle = SumoOracle(args, folder / "oracle-state.xml", opts, sopts.oracle_radius)
-        world = SumoWorld(scenario, api, sim.backend, frame, demand, opts, sopts, oracle, warnings)
+        world = SumoWorld(scenario, api, sim.backend, network, frame, demand, opts, sopts, oracle, warnings)
         return run_loop(world, scenario, controller, seed=seed, options=opts, wall0=wall0)
     finally:
         if oracle is not None:

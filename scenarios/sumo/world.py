@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.sim.options import SimOptions
+from scenarios.sim.options import SimOptions, grade_at
 from scenarios.suite import Scenario
 from scenarios.sumo.backend import SumoError
 from scenarios.sumo.demand import Demand, format_number
@@ -37,7 +37,7 @@ from scenarios.sumo.oracle import SumoIds, SumoOracle
 from scenarios.traffic import Body
 from vehicle_models.scene import Road
 
-__all__ = ["SENSED_RADIUS", "SumoWorld", "insert_truck_native", "read_truth", "sumo_fuel_to"]
+__all__ = ["SENSED_RADIUS", "SumoWorld", "insert_truck_native", "read_truth", "sumo_fuel_to", "sumo_road"]
 
 SENSED_RADIUS = 400.0  # m, the vehicles farther from the truck are not handed to its sensors at all
 
@@ -144,6 +144,18 @@ def sumo_fuel_to(t: np.ndarray, rate: np.ndarray, t_end: float) -> float:
     return float(np.sum(rate[:-1] * covered))
 
 
+def sumo_road(scenario: Scenario, network: SumoNetwork, frame: SumoFrame) -> Road:
+    """The road the truck is told in SUMO, in the run's frame: the scenario's road with its merge lane
+    ending where the generated network drops it (``network.merge_x − frame.x_origin``: in SUMO-native
+    traffic the truck's start, the frame's origin, is chosen at run time)."""
+    rs = scenario.road
+    ends: tuple[float, ...] = ()
+    if scenario.merge is not None and network.merge_x is not None:
+        end = network.merge_x - frame.x_origin
+        ends = tuple(end if k == scenario.merge.lane else math.inf for k in range(rs.n_lanes))
+    return Road(n_lanes=rs.n_lanes, lane_width=rs.lane_width, speed_limit=rs.speed_limit, lane_ends=ends)
+
+
 class SumoWorld:
     """A running SUMO (``api``, after the truck's insertion and the frame's origin are set) for one
     run of ``scenario``; ``oracle`` the look-ahead when the controller needs the true future."""
@@ -156,6 +168,7 @@ class SumoWorld:
         scenario: Scenario,
         api: Any,
         backend: str,
+        network: SumoNetwork,
         frame: SumoFrame,
         demand: Demand,
         options: SimOptions,
@@ -169,11 +182,7 @@ class SumoWorld:
         self.frame = frame
         self.sumo_options = sumo_options
         self.dt = options.dt
-        self.road = Road(
-            n_lanes=scenario.road.n_lanes,
-            lane_width=scenario.road.lane_width,
-            speed_limit=scenario.road.speed_limit,
-        )
+        self.road = sumo_road(scenario, network, frame)
         self.events = SumoEvents(
             scenario.events, scenario.road.speed_limit, scenario.road.lane_width, demand.speed_factor
         )
@@ -200,7 +209,8 @@ class SumoWorld:
         return len(self._seen_vehicles)
 
     def grade_at(self, x: float) -> float:
-        return 0.0
+        """The scenario's grade (the plant's and the controller's; SUMO's own network is flat)."""
+        return grade_at(self.scenario.grade_profile, x)
 
     def truth(self) -> np.ndarray:
         return self.rows
