@@ -1,11 +1,12 @@
-"""A small closed-loop harness for the controllers of acc_mpc: the truck plant and scripted traffic.
+"""A small closed-loop test harness for the controllers of acc_mpc: the truck plant and scripted traffic.
 
-This is *not* the project's simulator (scenarios/ is): it exists so that acc_mpc's tests and
-benchmark can drive :class:`~vehicle_models.truck.TruckPlant` with any
-:class:`~vehicle_models.roles.Controller` against a few scripted vehicles (a lead with a speed
-profile, a neighbour that cuts in), perfectly perceived, and measure fuel with the *evaluation*
-model :class:`~vehicle_models.fuel.CirclesFuelModel`, corrected for the final kinetic energy as in
-../shared/DESIGN.md (η = 0.40, LHV = 42.8 MJ/kg).
+This is *not* the project's simulator (:mod:`scenarios.sim.loop` is, with perception, faults, the
+traffic model or SUMO): ``acc_mpc`` may not import ``scenarios``, and this harness exists so that
+acc_mpc's tests and benchmark (``bench mpc`` records its solver problems here) can drive
+:class:`~vehicle_models.truck.TruckPlant` with any :class:`~vehicle_models.roles.Controller`
+against a few scripted vehicles (a lead with a speed profile, a neighbour that cuts in), perfectly
+perceived, and measure fuel with the *evaluation* model :class:`~vehicle_models.fuel.CirclesFuelModel`,
+corrected for the final kinetic energy as in ../shared/DESIGN.md (η = 0.40, LHV = 42.8 MJ/kg).
 
 Scripted vehicles follow precomputed trajectories (acceleration segments, optional quintic lane
 change), so the true future the oracle needs is exact.
@@ -31,7 +32,7 @@ from vehicle_models.roles import (
     Trajectory,
     lane_occupancy,
 )
-from vehicle_models.scene import Road, Scene, VehicleState
+from vehicle_models.scene import Road, Scene, VehicleState, lane_overlap
 from vehicle_models.truck import TruckParams, TruckPlant
 from vehicle_models.units import DIESEL_LHV
 
@@ -195,7 +196,9 @@ def run_closed_loop(
     truck: TruckParams | None = None,
     horizon: float = 6.0,
 ) -> HarnessResult:
-    """Drive the truck plant with ``controller`` through ``scenario``; perfect perception."""
+    """Drive the truck plant with ``controller`` through the scripted ``scenario`` (the harness's own
+    small loop: perfect perception, no faults, one plant step per control period, the scripted
+    trajectories as the oracle's exact future)."""
     sc = scenario
     truck = truck or TruckParams()
     if abs(sc.dt / SAMPLE_DT - round(sc.dt / SAMPLE_DT)) > 1e-9:
@@ -248,8 +251,6 @@ def run_closed_loop(
         fallbacks.append(cmd.fallback)
         # a vehicle overlapping the lane whose body overlaps the truck's is a collision
         for other in scene.others:
-            from vehicle_models.scene import lane_overlap
-
             if (
                 float(lane_overlap(other.y, other.width, sc.ego_lane, sc.road)) > 0.0
                 and other.rear < state.x < other.x + truck.length
@@ -311,8 +312,7 @@ def _metrics(
         if np.any(np.isfinite(rec["solve_ms"]))
         else math.nan,
         "max_power_excess_w": float(
-            np.max(truck.effective_mass * a + truck.resistance_force(v, sc.grade)) * 0.0
-            + np.max((truck.effective_mass * a + truck.resistance_force(v, sc.grade)) * v - truck.max_power)
+            np.max((truck.effective_mass * a + truck.resistance_force(v, sc.grade)) * v - truck.max_power)
         ),
     }
 
