@@ -12,7 +12,7 @@ import pytest
 from acc_mpc import make_controller
 from scenarios.perception import FaultSpec, PerceptionConfig
 from scenarios.scenario_io import load_scenarios, write_scenarios
-from scenarios.simulator import SimOptions, run_scenario
+from scenarios.sim import SimOptions, run_scenario
 from scenarios.stress import REALISTIC_SENSOR
 from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 

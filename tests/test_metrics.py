@@ -16,7 +16,7 @@ from scenarios.metrics import (
     kinetic_energy_correction_g,
     safety_metrics,
 )
-from scenarios.simulator import run_scenario
+from scenarios.sim import run_scenario
 from scenarios.suite import EgoSpec, RoadSpec, Scenario, VehicleSpec
 
 # CIRCLES Class 8 at 20 m/s on the flat, by hand: c0 + c1·v + c3·v³ (c2 = 0)

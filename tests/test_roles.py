@@ -85,3 +85,29 @@ def test_bad_input_still_gets_the_constructors_errors():
         "left": 0.0,
         "right": 0.0,
     }
+
+
+def test_the_optional_controller_roles():
+    """What the simulator asks of a controller beyond ``step``: the MPC has the fault hooks and a
+    predictor; cth has neither; a prediction-rate wrapper counts its fresh predictions."""
+    from acc_mpc import make_controller
+    from acc_mpc.predictors import ConstantVelocityPredictor
+    from scenarios.controllers import PeriodicPredictor
+    from vehicle_models.roles import (
+        Controller,
+        CountsPredictionRefreshes,
+        FaultInjectable,
+        TimeLimited,
+        UsesPredictor,
+    )
+
+    mpc = make_controller("mpc-cv")
+    cth = make_controller("cth")
+    assert isinstance(mpc, Controller) and isinstance(cth, Controller)
+    assert (
+        isinstance(mpc, FaultInjectable) and isinstance(mpc, TimeLimited) and isinstance(mpc, UsesPredictor)
+    )
+    assert not isinstance(cth, FaultInjectable) and not isinstance(cth, TimeLimited)
+    periodic = PeriodicPredictor(ConstantVelocityPredictor(), 2)
+    assert isinstance(periodic, CountsPredictionRefreshes) and periodic.refreshes == 0
+    assert not isinstance(ConstantVelocityPredictor(), CountsPredictionRefreshes)

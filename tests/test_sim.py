@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from test_sim_support import BrokenController, ConstantController, IDMTestController, OracleTestController
 
 from scenarios.perception import FaultSpec, Perception, PerceptionConfig, vehicle_state_prechecked
-from scenarios.simulator import SimOptions, grade_at, run_scenario
+from scenarios.sim import SimOptions, grade_at, run_scenario
 from scenarios.suite import EgoSpec, EventSpec, RandomTrafficSpec, RoadSpec, Scenario, VehicleSpec
 from scenarios.traffic import Body, _idm, build_traffic
 from vehicle_models.drivers import IDMParams, idm_acceleration
