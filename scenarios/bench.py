@@ -34,7 +34,7 @@ import numpy as np
 
 from scenarios.metrics import percentile
 from scenarios.simulator import SimOptions, run_scenario
-from scenarios.suite import EgoSpec, RandomTrafficSpec, RoadSpec, Scenario
+from scenarios.spec import EgoSpec, RandomTrafficSpec, RoadSpec, Scenario
 
 __all__ = ["bench_scenario", "bench_sim", "run"]
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.suite import EgoSpec, RandomTrafficSpec, RoadSpec, Scenario
+from scenarios.spec import EgoSpec, RandomTrafficSpec, RoadSpec, Scenario
 from scenarios.traffic import build_traffic
 from vehicle_models._version import __version__
 from vehicle_models.scene import Road

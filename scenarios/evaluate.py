@@ -50,9 +50,8 @@ import numpy as np
 
 from scenarios.controllers import ControllerSpec, build_controller
 from scenarios.metrics import BASELINE, SLOWER_FLAG_PCT, add_baseline_fields, percentile
-from scenarios.scenario_io import scenarios_to_toml
 from scenarios.simulator import SimOptions, run_scenario
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario, scenarios_to_toml
 from vehicle_models import units
 from vehicle_models._version import __version__
 
@@ -874,12 +873,8 @@ def resolve_scenarios(
     folder holds the NGSIM pairs and ``replay`` is on); a path is a scenario file. ``scenario_files``
     are added; given alone (no ``suite``) they are the whole evaluation.
     """
-    from scenarios.scenario_io import (
-        check_unique_titles,
-        load_default_suite,
-        load_scenarios,
-        replay_scenarios,
-    )
+    from scenarios.spec import check_unique_titles, load_default_suite, load_scenarios
+    from scenarios.traffic import replay_scenarios
 
     out: list[Scenario] = []
     where = []

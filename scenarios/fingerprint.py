@@ -41,7 +41,7 @@ SERIES = ("t", "x", "v", "a", "a_cmd", "gap", "fuel_rate", "lead_v")
 
 def _scenarios(seconds: float):
     from scenarios.bench import bench_scenario
-    from scenarios.suite import default_suite
+    from scenarios.spec import default_suite
 
     return [replace(s, duration=min(s.duration, seconds)) for s in default_suite()] + [
         bench_scenario(seconds, 0)

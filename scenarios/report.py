@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from scenarios.metrics import BASELINE, MIN_TIME_GAP, SLOWER_FLAG_PCT
-from scenarios.suite import slug
+from scenarios.spec import slug
 from vehicle_models import units
 from vehicle_models._version import __version__
 

@@ -40,8 +40,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenarios.perception import SOLVER_FAULTS, FaultRecord, FaultSpec, Perception, PerceptionConfig
-from scenarios.suite import EGO_ID, Scenario, scenario_road
+from scenarios.perception import Perception
+from scenarios.spec import (
+    EGO_ID,
+    SOLVER_FAULTS,
+    FaultRecord,
+    FaultSpec,
+    PerceptionConfig,
+    Scenario,
+    scenario_road,
+)
 from scenarios.traffic import Body, LevelKPolicy, Traffic, TrafficConfig, build_traffic
 from vehicle_models.config import require
 from vehicle_models.fuel import CirclesFuelModel

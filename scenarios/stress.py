@@ -62,10 +62,18 @@ from typing import Any
 import numpy as np
 
 from scenarios.controllers import CONTROLLER_NAMES
-from scenarios.perception import FaultSpec, PerceptionConfig
-from scenarios.scenario_io import write_scenarios
 from scenarios.simulator import SimOptions, controller_failed_itself
-from scenarios.suite import EgoSpec, EventSpec, RandomTrafficSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import (
+    EgoSpec,
+    EventSpec,
+    FaultSpec,
+    PerceptionConfig,
+    RandomTrafficSpec,
+    RoadSpec,
+    Scenario,
+    VehicleSpec,
+    write_scenarios,
+)
 from vehicle_models.config import require
 from vehicle_models.physics import braking_distance
 from vehicle_models.roles import OCCUPANCY_OVERLAP

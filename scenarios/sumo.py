@@ -108,7 +108,6 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from scenarios.perception import FaultRecord
 from scenarios.simulator import (
     ORACLE_CHECK_HORIZON,
     ControlCycle,
@@ -119,7 +118,7 @@ from scenarios.simulator import (
     record_contact,
     run_faults,
 )
-from scenarios.suite import EGO_ID, EventSpec, Scenario
+from scenarios.spec import EGO_ID, EventSpec, FaultRecord, Scenario
 from vehicle_models.config import require
 from vehicle_models.roles import Controller, Observation, Trajectory
 from vehicle_models.scene import Road, VehicleState
@@ -598,7 +597,8 @@ def _record_demand(
     sumo_options: SumoOptions,
 ) -> _Demand:
     """Routes file of a project record: one vType and one vehicle per traffic vehicle, and the truck."""
-    from scenarios.traffic import REPLAY_KIND, _driver_table
+    from scenarios.traffic import REPLAY_KIND
+    from scenarios.traffic import driver_table as _driver_table
 
     rng = np.random.default_rng([int(seed), int(scenario.seed)])
     rows = _driver_table(scenario, rng, options.traffic, scenario.ego.speed)

@@ -48,8 +48,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from scenarios.scenario_io import check_unique_titles, parse_scenarios
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario, check_unique_titles, parse_scenarios
 from vehicle_models.config import ConfigError, dataclass_from_mapping, load_toml, require
 
 __all__ = [
@@ -203,7 +202,7 @@ def resolve_sumo_scenarios(
     converted (without real-traffic replays, which have no SUMO driver); a path: a SUMO scenario file
     (a plain project scenario file is one too). ``scenario_files`` are added (alone: the whole run).
     """
-    from scenarios.scenario_io import load_default_suite
+    from scenarios.spec import load_default_suite
 
     out: list[Scenario] = []
     where: list[str] = []

@@ -11,7 +11,7 @@ from acc_mpc import make_controller
 from acc_mpc.config import MPCConfig
 from acc_mpc.mpc import emergency_decel
 from scenarios.simulator import run_scenario
-from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 from vehicle_models.scene import VehicleState
 
 

@@ -11,7 +11,7 @@ from test_sim_support import make_test_controller
 
 from scenarios.evaluate import TIMING_FIELDS, evaluate, plan_runs, read_rows
 from scenarios.simulator import SimOptions
-from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
 CONTROLLERS = ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]
 

@@ -10,7 +10,7 @@ import pytest
 from scenarios.controllers import ControllerSpec, build_controller, parse_controllers
 from scenarios.default_model import RECIPE, default_model_path, simulated_tracksets
 from scenarios.evaluate import code_digest, resolve_scenarios
-from scenarios.suite import default_suite
+from scenarios.spec import default_suite
 
 
 def test_parse_controllers_always_runs_the_baseline_first():
@@ -52,7 +52,7 @@ def test_default_model_path_is_versioned_and_cached(tmp_path):
 def test_resolve_scenarios_without_data(tmp_path):
     scs, where = resolve_scenarios(None, [], tmp_path)
     assert len(scs) == len(default_suite()) == 12 and "no replay" in where  # 12 since issue 9's merge
-    from scenarios.scenario_io import write_scenarios
+    from scenarios.spec import write_scenarios
 
     one = write_scenarios(tmp_path / "one.toml", scs[:1])
     only, _ = resolve_scenarios(None, [str(one)], tmp_path)

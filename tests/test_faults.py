@@ -10,11 +10,19 @@ import numpy as np
 import pytest
 
 from acc_mpc import make_controller
-from scenarios.perception import FaultSpec, PerceptionConfig
-from scenarios.scenario_io import load_scenarios, write_scenarios
 from scenarios.simulator import SimOptions, run_scenario
+from scenarios.spec import (
+    EgoSpec,
+    EventSpec,
+    FaultSpec,
+    PerceptionConfig,
+    RoadSpec,
+    Scenario,
+    VehicleSpec,
+    load_scenarios,
+    write_scenarios,
+)
 from scenarios.stress import REALISTIC_SENSOR
-from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
 DT = 0.05
 

@@ -32,7 +32,7 @@ from prediction.ngsim import load_ngsim_csv, write_ngsim_csv
 from prediction.packaging import package_trackset, read_ego_sample
 from prediction.scene_io import load_scene, save_scene
 from prediction.tracks import TrackSet
-from scenarios.scenario_io import load_scenarios, write_scenarios
+from scenarios.spec import load_scenarios, write_scenarios
 from scenarios.stress import draw_case
 from vehicle_models.config import dataclass_from_mapping, dataclass_to_mapping, load_toml
 from vehicle_models.drivers import IDMParams

@@ -17,7 +17,7 @@ from scenarios.metrics import (
     safety_metrics,
 )
 from scenarios.simulator import run_scenario
-from scenarios.suite import EgoSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, RoadSpec, Scenario, VehicleSpec
 
 # CIRCLES Class 8 at 20 m/s on the flat, by hand: c0 + c1·v + c3·v³ (c2 = 0)
 RATE_20 = 0.59448 + 0.082609 * 20.0 + 2.7278e-4 * 20.0**3  # = 4.42894 g/s

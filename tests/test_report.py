@@ -67,7 +67,7 @@ def test_cli_evaluate_with_a_scenario_file(tmp_path, capsys, monkeypatch):
 
     pytest.importorskip("acc_mpc")
     from scenarios.cli import main
-    from scenarios.scenario_io import write_scenarios
+    from scenarios.spec import write_scenarios
 
     path = write_scenarios(tmp_path / "one.toml", SCENARIOS[:1])
     out = tmp_path / "out"

@@ -10,10 +10,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_sim_support import BrokenController, ConstantController, IDMTestController, OracleTestController
 
-from scenarios.perception import FaultSpec, Perception, PerceptionConfig, vehicle_state_prechecked
+from scenarios.perception import Perception, vehicle_state_prechecked
 from scenarios.simulator import SimOptions, grade_at, run_scenario
-from scenarios.suite import EgoSpec, EventSpec, RandomTrafficSpec, RoadSpec, Scenario, VehicleSpec
-from scenarios.traffic import Body, _idm, build_traffic
+from scenarios.spec import (
+    EgoSpec,
+    EventSpec,
+    FaultSpec,
+    PerceptionConfig,
+    RandomTrafficSpec,
+    RoadSpec,
+    Scenario,
+    VehicleSpec,
+)
+from scenarios.traffic import Body, build_traffic
+from scenarios.traffic.kernels import idm as _idm
 from vehicle_models.drivers import IDMParams, idm_acceleration
 from vehicle_models.scene import Road, VehicleState
 
@@ -279,7 +289,7 @@ def test_a_failing_level_k_policy_keeps_the_lane():
 
 
 def test_replay_of_recorded_pair(shared_data):
-    from scenarios.scenario_io import replay_scenarios
+    from scenarios.traffic import replay_scenarios
 
     scs = replay_scenarios(shared_data, n=1)
     assert len(scs) == 1

@@ -17,7 +17,15 @@ from test_sim_support import ConstantController, IDMTestController
 
 from scenarios.cli import main
 from scenarios.evaluate import TIMING_FIELDS, evaluate
-from scenarios.scenario_io import load_scenarios, write_scenarios
+from scenarios.spec import (
+    EgoSpec,
+    EventSpec,
+    RoadSpec,
+    Scenario,
+    VehicleSpec,
+    load_scenarios,
+    write_scenarios,
+)
 from scenarios.stress import (
     KINDS,
     Criterion,
@@ -34,7 +42,6 @@ from scenarios.stress import (
     required_decel,
     run_stress,
 )
-from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 from vehicle_models.physics import braking_distance
 
 

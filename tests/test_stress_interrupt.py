@@ -17,7 +17,7 @@ import pytest
 from test_sim_support import make_test_controller
 
 from scenarios.evaluate import TIMING_FIELDS, WORKER_DIED, evaluate
-from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
 CONTROLLERS = ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]
 

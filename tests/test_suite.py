@@ -8,9 +8,8 @@ from importlib import resources
 import pytest
 from test_sim_support import IDMTestController
 
-from scenarios.scenario_io import load_scenarios, parse_scenarios, scenarios_to_toml, write_scenarios
 from scenarios.simulator import SimOptions, run_scenario
-from scenarios.suite import default_suite
+from scenarios.spec import default_suite, load_scenarios, parse_scenarios, scenarios_to_toml, write_scenarios
 from vehicle_models.config import ConfigError
 
 SUITE = default_suite()

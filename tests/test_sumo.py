@@ -13,7 +13,7 @@ import pytest
 
 from scenarios.controllers import ControllerSpec, build_controller
 from scenarios.simulator import SimOptions
-from scenarios.suite import EgoSpec, EventSpec, MergeSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, EventSpec, MergeSpec, RoadSpec, Scenario, VehicleSpec
 from scenarios.sumo import sumo_available, sumo_fuel_to
 from vehicle_models import units
 from vehicle_models.config import ConfigError
@@ -338,7 +338,7 @@ def test_native_sumo_traffic_runs():
 @needs_sumo
 def test_cli_evaluate_sumo_reports_both_fuel_models(tmp_path, capsys):
     from scenarios.cli import main
-    from scenarios.scenario_io import write_scenarios
+    from scenarios.spec import write_scenarios
 
     path = write_scenarios(tmp_path / "one.toml", [_cut_in(duration=14.0, distance=250.0)])
     out = tmp_path / "out"
@@ -392,7 +392,7 @@ def test_stress_sweep_in_sumo_and_its_failures_replay(tmp_path):
     applied in SUMO), every run recorded, the stress.json saying which simulator; a failing case's
     file replays in SUMO with the same outcome."""
     from scenarios.evaluate import evaluate
-    from scenarios.scenario_io import load_scenarios
+    from scenarios.spec import load_scenarios
     from scenarios.stress import run_stress
 
     # cases 5-7 of seed 0 are braking leads (tests/test_stress.py pins the draw); mpc-cv never brakes
@@ -428,7 +428,7 @@ def test_a_records_own_faults_apply_in_sumo_and_the_time_limit_is_restored():
     a solver time limit still in force when the run ends is given back."""
     import dataclasses
 
-    from scenarios.perception import FaultSpec
+    from scenarios.spec import FaultSpec
     from scenarios.sumo import run_sumo_scenario
 
     faults = (FaultSpec("dropout", 1.0, 2.0, vehicle=1), FaultSpec("solver_timeout", 3.0, 99.0, value=0.001))

@@ -34,7 +34,7 @@ the same format, documented in ``docs/evaluation.md``::
     decel = 6.0
     duration = 3.0
 
-    [[scenario.fault]]                  # optional, FaultSpec fields (scenarios.perception)
+    [[scenario.fault]]                  # optional, FaultSpec fields (scenarios.spec.perception)
     kind = "solver_failure"
     start = 12.0
     end = 13.0
@@ -43,21 +43,21 @@ the same format, documented in ``docs/evaluation.md``::
     position_noise = 0.25
 
 Unknown keys, wrong types and out-of-range values raise :class:`~vehicle_models.config.ConfigError`
-naming the file, the scenario and the key (never a traceback from inside a library).
+naming the file, the scenario and the key (never a traceback from inside a library). The default
+suite is read by :mod:`scenarios.spec.suite`; real-traffic replay scenarios are built from recorded
+data by :func:`scenarios.traffic.replay_scenarios`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import tomli_w
 
-from scenarios.perception import FaultSpec, PerceptionConfig
-from scenarios.suite import (
+from scenarios.spec.perception import FaultSpec, PerceptionConfig
+from scenarios.spec.scenario import (
     EgoSpec,
     EventSpec,
     MergeSpec,
@@ -71,17 +71,16 @@ from vehicle_models.config import ConfigError, dataclass_from_mapping, dataclass
 
 __all__ = [
     "FORMAT",
-    "load_default_suite",
+    "VERSION",
+    "check_unique_titles",
     "load_scenarios",
     "parse_scenarios",
-    "replay_scenarios",
     "scenarios_to_toml",
     "write_scenarios",
 ]
 
 FORMAT = "levelk-acc-scenarios"
 VERSION = 1
-DEFAULT_SUITE_FILE = "default_suite.toml"
 
 _SCENARIO_KEYS = {
     "title",
@@ -260,13 +259,6 @@ def load_scenarios(path: str | Path) -> tuple[Scenario, ...]:
     return parse_scenarios(load_toml(path), str(path))
 
 
-def load_default_suite() -> tuple[Scenario, ...]:
-    """The default suite shipped as package data (``scenarios/data/default_suite.toml``)."""
-    ref = resources.files("scenarios").joinpath("data", DEFAULT_SUITE_FILE)
-    with resources.as_file(ref) as path:
-        return load_scenarios(path)
-
-
 def _strip_none(value: Any) -> Any:
     if isinstance(value, Mapping):
         return {k: _strip_none(v) for k, v in value.items() if v is not None}
@@ -313,63 +305,3 @@ def write_scenarios(path: str | Path, scenarios: Iterable[Scenario]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(scenarios_to_toml(scenarios), encoding="utf-8")
     return path
-
-
-PAIRS_FILE = ("ngsim_i80_pairs", "pairs.csv")
-REPLAY_MIN_GAP = 5.0  # m
-REPLAY_MIN_TIME_GAP = 1.0  # s
-
-
-def replay_scenarios(data_dir: str | Path, n: int = 3) -> tuple[Scenario, ...]:
-    """Real-traffic replay scenarios from ``data_dir/ngsim_i80_pairs/pairs.csv`` when it exists (else
-    none): the ``n`` longest recorded leader/follower pairs (NGSIM I-80, congested), the truck in the
-    follower's place from the follower's recorded speed, its recorded leader ahead.
-
-    Each replay starts at the first recorded moment the follower's gap is at least
-    :data:`REPLAY_MIN_GAP` + :data:`REPLAY_MIN_TIME_GAP` × its speed (a car's 2 m gap in a queue is no
-    starting state for a truck: the minimum gap would measure the recording, not the controller), and
-    covers 90 % of the distance the human follower drove from there, within 1.5 × the time it took."""
-    from scenarios.traffic import _load_pairs, replay_pair
-
-    path = Path(data_dir).joinpath(*PAIRS_FILE)
-    if not path.is_file():
-        return ()
-    pairs = _load_pairs(str(path))
-    order = sorted(range(len(pairs.ids)), key=lambda k: (-int(pairs.n[k]), pairs.ids[k]))
-    out: list[Scenario] = []
-    for k in order:
-        if len(out) >= n:
-            break
-        pid = pairs.ids[k]
-        full = replay_pair(ReplaySpec(source=str(path), pair=pid))
-        gap = np.asarray(full["x_l"]) - float(full["length_l"]) - np.asarray(full["x_f"])  # type: ignore[arg-type]
-        ok = np.flatnonzero(gap >= REPLAY_MIN_GAP + REPLAY_MIN_TIME_GAP * np.asarray(full["v_f"]))
-        t_all = np.asarray(full["t"])
-        if not ok.size or t_all[-1] - t_all[ok[0]] < 20.0:
-            continue
-        spec = ReplaySpec(source=str(path), pair=pid, start=round(float(t_all[ok[0]]), 1))
-        rec = replay_pair(spec)
-        x_f = rec["x_f"]
-        driven = float(x_f[-1] - x_f[0])  # type: ignore[index]
-        duration = float(rec["t"][-1])  # type: ignore[index]
-        if driven < 50.0:
-            continue
-        gap0 = float(rec["x_l"][0] - rec["length_l"] - x_f[0])  # type: ignore[index, operator]
-        if gap0 <= 1.0:
-            continue
-        out.append(
-            Scenario(
-                title=f"real traffic replay: NGSIM I-80 pair {pid}",
-                description=(
-                    f"The truck replaces the follower of recorded pair {pid} (congested I-80) from "
-                    f"t = {spec.start:.1f} s for {duration:.0f} s; its leader moves as recorded."
-                ),
-                distance=round(0.9 * driven, 1),
-                duration=round(1.5 * duration, 1),
-                road=RoadSpec(n_lanes=3, lane_width=3.6576, speed_limit=29.1),
-                ego=EgoSpec(lane=1, speed=float(rec["v_f"][0]), set_speed=25.0),  # type: ignore[index]
-                tags=("replay", "real-data"),
-                replay=spec,
-            )
-        )
-    return tuple(out)

@@ -1,15 +1,12 @@
-"""Scenarios as titled, frozen records, and the default suite.
+"""Scenarios as titled, frozen records: the road, the truck's start, the traffic and its events.
 
 A :class:`Scenario` says everything a closed-loop run needs that is not the controller: the road, the
 ego truck's start, the traffic (hand-placed :class:`VehicleSpec` records and/or seeded
 :class:`RandomTrafficSpec`), the scripted :class:`EventSpec` list (lead brakes, cut-ins, cut-outs,
 speed changes), an optional ending on-ramp lane (:class:`MergeSpec`), an optional grade profile, and
-the evaluation distance. The suite is a tuple of them (openpilot's longitudinal ``Maneuver`` table);
-tests parametrize over it with the title as the id.
-
-The default suite is read from the package file ``scenarios/data/default_suite.toml`` (the TOML
-format is documented in ``docs/evaluation.md`` and in that file), so the product's own suite and a
-user's ``--suite FILE`` go through the same strict loader (:mod:`scenarios.scenario_io`).
+the evaluation distance. A suite is a tuple of them (openpilot's longitudinal ``Maneuver`` table);
+tests parametrize over it with the title as the id. The records only hold and check data: the
+traffic that drives them is :mod:`scenarios.traffic`, their file format :mod:`scenarios.spec.io`.
 
 Conventions (SI): positions of traffic vehicles are the front bumper **relative to the ego truck's
 front bumper at t = 0** (m, positive ahead); speeds m/s; times s on the scenario clock (t = 0 at the
@@ -29,16 +26,17 @@ import itertools
 import math
 import re
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
+from scenarios.spec.perception import FaultSpec, PerceptionConfig
 from vehicle_models.config import require
-
-if TYPE_CHECKING:  # scenarios.perception imports this module (EGO_ID): imported lazily below
-    from scenarios.perception import FaultSpec, PerceptionConfig
+from vehicle_models.scene import Road
 
 __all__ = [
     "DRIVER_KINDS",
+    "EGO_ID",
     "EVENT_KINDS",
+    "MAX_LANES",
+    "MAX_VEHICLES",
     "EgoSpec",
     "EventSpec",
     "MergeSpec",
@@ -47,7 +45,6 @@ __all__ = [
     "RoadSpec",
     "Scenario",
     "VehicleSpec",
-    "default_suite",
     "scenario_road",
     "slug",
 ]
@@ -289,9 +286,9 @@ class Scenario:
     tags
         Free labels (``cut-in``, ``random`` …) for selecting subsets.
     faults, perception
-        Fault injection the scenario itself requests (:class:`scenarios.perception.FaultSpec`
+        Fault injection the scenario itself requests (:class:`scenarios.spec.perception.FaultSpec`
         records, added to the run's ``SimOptions.faults``) and its sensor model
-        (:class:`scenarios.perception.PerceptionConfig`, replacing ``SimOptions.perception``; ``None``
+        (:class:`scenarios.spec.perception.PerceptionConfig`, replacing ``SimOptions.perception``; ``None``
         keeps the run's). They travel in the scenario file, so a stress case with faults or sensor
         noise replays exactly.
     """
@@ -317,8 +314,6 @@ class Scenario:
         owner = f"Scenario[{self.title!r}]"
         object.__setattr__(self, "faults", tuple(self.faults))
         if self.faults or self.perception is not None:
-            from scenarios.perception import FaultSpec, PerceptionConfig
-
             require(all(isinstance(f, FaultSpec) for f in self.faults), owner, "faults", "FaultSpec records")
             require(
                 self.perception is None or isinstance(self.perception, PerceptionConfig),
@@ -388,23 +383,12 @@ class Scenario:
         return replace(self, **changes)
 
 
-def scenario_road(scenario: Scenario):
+def scenario_road(scenario: Scenario) -> Road:
     """The :class:`~vehicle_models.scene.Road` of a scenario in the simulator's frame (the truck starts
-    at x = 0), with its map features: a :class:`MergeSpec` lane ends at ``merge.end`` (issue 9), so the
+    at x = 0), with its map features: a :class:`MergeSpec` lane ends at ``merge.end``, so that the
     traffic's level-k drivers and the truck's predictor both know the on-ramp ends."""
-    import math as _math
-
-    from vehicle_models.scene import Road
-
     rs = scenario.road
     ends: tuple[float, ...] = ()
     if scenario.merge is not None:
-        ends = tuple(scenario.merge.end if k == scenario.merge.lane else _math.inf for k in range(rs.n_lanes))
+        ends = tuple(scenario.merge.end if k == scenario.merge.lane else math.inf for k in range(rs.n_lanes))
     return Road(n_lanes=rs.n_lanes, lane_width=rs.lane_width, speed_limit=rs.speed_limit, lane_ends=ends)
-
-
-def default_suite() -> tuple[Scenario, ...]:
-    """The product's default suite (``scenarios/data/default_suite.toml``), without real-data replay."""
-    from scenarios.scenario_io import load_default_suite
-
-    return load_default_suite()
