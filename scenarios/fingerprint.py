@@ -74,7 +74,7 @@ TIMING_KEYS = frozenset(
 
 def _scenarios(seconds: float | None):
     from scenarios.bench import bench_scenario
-    from scenarios.suite import default_suite
+    from scenarios.spec import default_suite
 
     suite = list(default_suite())
     if seconds is not None:
