@@ -31,9 +31,10 @@ def _levelk_factory(use_levelk: bool, labels=None):
 
 
 def package_data(data: Sequence[str], out: str, max_bytes: int | None = None) -> dict[str, Any]:
-    """Load ``data`` and write one sample file per vehicle under ``out`` (:mod:`prediction.packaging`)."""
+    """Load ``data`` and write one sample file per vehicle under ``out``
+    (:mod:`prediction.data.packaging`)."""
+    from prediction.data.packaging import package
     from prediction.evaluate import load_data
-    from prediction.packaging import package
 
     sets = load_data(data, max_bytes)
     index = package(sets, out)
@@ -59,9 +60,9 @@ def train_model(
     max_bytes: int | None = None,
 ) -> dict[str, Any]:
     """Train a fusion model on ``data`` and write it to ``model`` (a safe model file)."""
+    from prediction.data.labels import LabelConfig
     from prediction.evaluate import load_data
     from prediction.fusion import train_fusion_model
-    from prediction.labels import LabelConfig
 
     check_count("horizon_s", horizon_s, MAX_HORIZON_S)
     sets = load_data(data, max_bytes)

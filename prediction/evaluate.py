@@ -18,11 +18,12 @@ Definitions used here:
   over detected crossings (those predicted at the last sample before the crossing);
   ``detection_rate`` gives the share detected.
 
-**Maneuver sequences** (issue 9; :func:`sequence_metrics`, :func:`evaluate_sequences`): every sample's
-observed sequence is its tokens per 1 s interval over the horizon (:func:`prediction.labels.sequence_tokens`;
-evaluated at H = 3 and 5 s). Reported per predictor: ``token_accuracy`` (intervals whose token is
-right), ``sequence_accuracy`` (samples whose whole sequence is right) and one row per lateral pattern
-(:data:`prediction.labels.PATTERNS`: no, a single, a double lane change) with its count, recall (the
+**Maneuver sequences** (:func:`sequence_metrics`, :func:`evaluate_sequences`): every sample's observed
+sequence is its tokens per 1 s interval over the horizon
+(:func:`prediction.data.labels.sequence_tokens`; evaluated at H = 3 and 5 s). Reported per predictor:
+``token_accuracy`` (intervals whose token is right), ``sequence_accuracy`` (samples whose whole sequence
+is right) and one row per lateral pattern (:data:`prediction.data.labels.PATTERNS`: no, a single, a
+double lane change) with its count, recall (the
 observed pattern predicted: same lane changes, same directions, same order) and precision (of the
 samples predicted with that many lane changes, those whose observed pattern is the predicted one).
 How each predictor forms a sequence:
@@ -52,10 +53,10 @@ from typing import Any
 
 import numpy as np
 
-from prediction.dataset import SampleTable, build_samples
+from prediction.data.dataset import SampleTable, build_samples
+from prediction.data.tracks import TrackSet
 from prediction.fusion import FusionModel
 from prediction.guards import DataFormatError, inside
-from prediction.tracks import TrackSet
 from vehicle_models._version import __version__
 from vehicle_models.maneuvers import MANEUVER_LABELS
 from vehicle_models.roles import Predictor
@@ -95,8 +96,8 @@ def _expand(paths: Sequence[str | Path]) -> list[Path]:
 
 def load_data(paths: Sequence[str | Path], max_bytes: int | None = None) -> list[TrackSet]:
     """Track sets from NGSIM CSVs, CommonRoad XMLs or folders of either (format from the extension)."""
-    from prediction.commonroad import CommonRoadOptions, load_commonroad_xml
-    from prediction.ngsim import NgsimOptions, load_ngsim_csv_all
+    from prediction.data.commonroad import CommonRoadOptions, load_commonroad_xml
+    from prediction.data.ngsim import NgsimOptions, load_ngsim_csv_all
 
     sets: list[TrackSet] = []
     for p in _expand(paths):
@@ -429,7 +430,7 @@ def _plots(metrics: dict[str, Any], out: Path) -> list[Path]:
 
 
 # ------------------------------------------------------------------------------------------------
-# maneuver sequences (issue 9)
+# maneuver sequences
 # ------------------------------------------------------------------------------------------------
 def sample_sequences(
     tracksets: Sequence[TrackSet],
@@ -439,9 +440,9 @@ def sample_sequences(
     grid_dt: float = 0.1,
 ) -> np.ndarray:
     """``(N, n_intervals)`` observed sequence tokens of every sample (−1 where unknown), from each
-    vehicle's recorded track (:func:`prediction.labels.sequence_tokens`) on the samples' ``grid_dt``
+    vehicle's recorded track (:func:`prediction.data.labels.sequence_tokens`) on the samples' ``grid_dt``
     grid (the feature step)."""
-    from prediction.labels import SequenceConfig, sequence_tokens
+    from prediction.data.labels import SequenceConfig, sequence_tokens
 
     cfg = config or SequenceConfig()
     out = np.full((len(samples), n_intervals), -1, dtype=np.int64)
@@ -465,7 +466,7 @@ def sample_sequences(
 
 
 def _patterns(tokens: np.ndarray) -> list[tuple[int, ...]]:
-    from prediction.labels import lateral_pattern
+    from prediction.data.labels import lateral_pattern
 
     return [lateral_pattern(row) for row in tokens]
 
@@ -473,7 +474,7 @@ def _patterns(tokens: np.ndarray) -> list[tuple[int, ...]]:
 def sequence_metrics(predicted: np.ndarray, observed: np.ndarray) -> dict[str, Any]:
     """Sequence metrics (module docstring) of ``(N, n)`` predicted against observed token sequences;
     samples with any unknown observed token are left out."""
-    from prediction.labels import PATTERNS
+    from prediction.data.labels import PATTERNS
 
     predicted = np.asarray(predicted, dtype=np.int64)
     observed = np.asarray(observed, dtype=np.int64)
@@ -544,8 +545,8 @@ def evaluate_sequences(
 ) -> dict[str, Any]:
     """Sequence metrics (module docstring) of the SVM (per-interval classifiers fitted on
     ``train_sets``), the level-k predictor and their fusion on ``test_sets``, at each horizon."""
+    from prediction.data.labels import LabelConfig, SequenceConfig
     from prediction.fusion import poe
-    from prediction.labels import LabelConfig, SequenceConfig
     from prediction.svm import SVMManeuverClassifier, capped_subsample
 
     scfg = SequenceConfig(min_hold_s=model.labels.min_hold_s)

@@ -23,7 +23,7 @@ tuned hyper-parameters.
 For the closed loop (simulated traffic)::
 
     from prediction.fusion import FusedPredictor, default_levelk_factory, train_fusion_model
-    from prediction.labels import LabelConfig
+    from prediction.data.labels import LabelConfig
     model = train_fusion_model(tracksets, levelk_factory=default_levelk_factory(LabelConfig()))
     model.save("sim.model", sources=[ts.source for ts in tracksets])
     predictor = FusedPredictor.from_file("sim.model", levelk=default_levelk_factory(LabelConfig())())
@@ -48,11 +48,12 @@ from typing import Any
 
 import numpy as np
 
-from prediction.dataset import SampleTable, build_samples
-from prediction.features import FEATURE_NAMES, FeatureConfig, latest_motion_features
-from prediction.labels import LabelConfig
+from prediction.data.dataset import SampleTable, build_samples
+from prediction.data.features import FEATURE_NAMES, FeatureConfig, latest_motion_features
+from prediction.data.labels import LabelConfig
+from prediction.data.tracks import TrackSet
+from prediction.levelk import LevelKConfig, LevelKPredictor, neighbourhood
 from prediction.svm import SVMManeuverClassifier, capped_subsample, population_weights, tune_svm
-from prediction.tracks import TrackSet
 from vehicle_models.maneuvers import MANEUVER_LABELS, Maneuver, rollout
 from vehicle_models.roles import (
     OCCUPANCY_OVERLAP,
@@ -73,6 +74,7 @@ __all__ = [
     "balanced_log_loss",
     "fit_poe",
     "levelk_probabilities",
+    "normalise_probabilities",
     "poe",
     "train_fusion_model",
     "validation_score",
@@ -89,7 +91,8 @@ HYPOTHESIS_DT = 0.05  # s
 LEVELK_SCOPES = ("all", "ego-game")  # FusedPredictor.levelk_scope
 
 
-def _normalise(p: np.ndarray) -> np.ndarray:
+def normalise_probabilities(p: np.ndarray) -> np.ndarray:
+    """Rows of ``p`` clipped at 0 and scaled to sum to 1 (a row of zeros: uniform)."""
     p = np.clip(np.asarray(p, dtype=float), 0.0, None)
     s = p.sum(axis=-1, keepdims=True)
     return np.where(s > 0, p / np.where(s > 0, s, 1.0), 1.0 / p.shape[-1])
@@ -99,7 +102,7 @@ def poe(p_svm: np.ndarray, p_lk: np.ndarray, alpha: float, beta: float = 1.0) ->
     """Product of experts ``p ∝ p_svm^β · p_lk^α`` (rows of ``(N, 5)``; each output row sums to 1)."""
     z = beta * np.log(np.clip(p_svm, EPS, 1.0)) + alpha * np.log(np.clip(p_lk, EPS, 1.0))
     z -= z.max(axis=1, keepdims=True)
-    return _normalise(np.exp(z))
+    return normalise_probabilities(np.exp(z))
 
 
 def balanced_log_loss(p: np.ndarray, y: np.ndarray) -> float:
@@ -169,7 +172,7 @@ def _fit_stacker(p_svm, p_lk, y, seed: int = 0):
 def _stack_proba(stacker, p_svm, p_lk) -> np.ndarray:
     out = np.zeros((p_svm.shape[0], N_CLASSES))
     out[:, stacker.classes_.astype(int)] = stacker.predict_proba(_stack_inputs(p_svm, p_lk))
-    return _normalise(out)
+    return normalise_probabilities(out)
 
 
 def expand_proba(p: np.ndarray, classes: np.ndarray) -> np.ndarray:
@@ -212,13 +215,13 @@ class FusionModel:
             p = self.svm.predict_proba_validated(X)
         else:
             p = self.svm.predict_proba(X)  # raises scikit-learn's own error on NaN or inf
-        return _normalise(expand_proba(p, self.svm.classes_))
+        return normalise_probabilities(expand_proba(p, self.svm.classes_))
 
     def fuse(self, p_svm: np.ndarray, p_lk: np.ndarray | None, method: str | None = None) -> np.ndarray:
         """Fused ``(N, 5)`` probabilities (``p_lk=None``: no level-k information → SVM alone)."""
         method = method or self.method
         if p_lk is None or method == "svm":
-            return _normalise(p_svm)
+            return normalise_probabilities(p_svm)
         if method == "stack":
             return _stack_proba(self.stacker, p_svm, p_lk)
         return poe(p_svm, p_lk, self.alpha, self.beta)
@@ -323,7 +326,7 @@ def levelk_probabilities(
                         out[r] = _target_probs(tp)
             if progress is not None:
                 progress(1)
-    return _normalise(out)
+    return normalise_probabilities(out)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -348,7 +351,7 @@ def _oof_svm(X, y, w, groups, params, n_splits, per_class_max, seed) -> np.ndarr
             continue
         sw = population_weights(y[tr], w[tr], local)
         clf = SVMManeuverClassifier(random_state=seed, **params).fit(X[sub], y[sub], sample_weight=sw)
-        out[te] = _normalise(expand_proba(clf.predict_proba(X[te]), clf.classes_))
+        out[te] = normalise_probabilities(expand_proba(clf.predict_proba(X[te]), clf.classes_))
     return out
 
 
@@ -372,7 +375,7 @@ def train_fusion_model(
     Parameters
     ----------
     tracksets
-        The training traffic (one or more :class:`~prediction.tracks.TrackSet`).
+        The training traffic (one or more :class:`~prediction.data.tracks.TrackSet`).
     levelk_factory
         Builds a fresh level-k predictor (``None``: no level-k → ``method="svm"``).
     features, labels
@@ -573,8 +576,6 @@ class FusedPredictor:
         config = getattr(self.levelk, "config", None)
         if self.levelk_scope == "all" or targets is None or scene.ego_id is None or config is None:
             return targets
-        from prediction.levelk import neighbourhood
-
         game = set(neighbourhood(scene, scene.ego_id, config).ids)
         return [t for t in targets if int(t) in game]
 
@@ -723,17 +724,13 @@ def _rollout_hypotheses(
     return out
 
 
-def default_levelk_factory(labels: LabelConfig | None = None) -> Callable[[], Predictor] | None:
-    """A factory of the project's level-k predictor, or ``None`` if :mod:`prediction.levelk` is absent.
+def default_levelk_factory(labels: LabelConfig | None = None) -> Callable[[], Predictor]:
+    """A factory of the project's level-k predictor (:class:`~prediction.levelk.LevelKPredictor`).
 
     With ``labels``, the predictor reads its candidates' outcomes at the same horizon and speed
     threshold as the labels (its ``label_horizon`` / ``label_speed_change``, where it has them), so its
     probabilities answer the same question as the ground truth.
     """
-    try:
-        from prediction.levelk import LevelKConfig, LevelKPredictor  # type: ignore[attr-defined]
-    except ImportError:
-        return None
     if labels is None:
         return LevelKPredictor
     import dataclasses

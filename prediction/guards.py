@@ -1,4 +1,5 @@
-"""Bounds and hardening for everything the tool reads or writes (issue 10).
+"""Bounds and hardening for everything the tool reads or writes (untrusted input must fail
+cleanly, never crash or exhaust the machine).
 
 * :class:`DataFormatError` — a malformed input file; the message names the file, the row or element
   and what is wrong. A ``ValueError``, so the CLI prints it as one line.

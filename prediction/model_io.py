@@ -1,4 +1,5 @@
-"""Model files that load without running code (issue 10).
+"""Model files that load without running code (a model file may come from anywhere:
+loading it must not execute what it holds).
 
 A model file is a ZIP archive with exactly two members:
 

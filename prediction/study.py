@@ -11,8 +11,8 @@ header recording the version, commit, date and machine.
 Studies (the seed's questions):
 
 ``belief``
-    initial belief ``P(k)`` (:attr:`~prediction.belief.BeliefConfig.prior`) × update step ``δ``
-    (:attr:`~prediction.belief.BeliefConfig.delta`). The seed: "slow updates lower confidence, fast
+    initial belief ``P(k)`` (:attr:`~prediction.levelk.belief.BeliefConfig.prior`) × update step ``δ``
+    (:attr:`~prediction.levelk.belief.BeliefConfig.delta`). The seed: "slow updates lower confidence, fast
     ones misclassify". Columns: accuracy, balanced accuracy, macro-F1, lane-change detection rate
     and mean detection lead (:mod:`prediction.evaluate`), and the *confidence*: the mean over the
     samples of the target's largest ``P(k)``.
@@ -54,12 +54,12 @@ from typing import Any
 
 import numpy as np
 
-from prediction.dataset import SampleTable, build_samples
+from prediction.data.dataset import SampleTable, build_samples
+from prediction.data.features import FeatureConfig
+from prediction.data.labels import LabelConfig
+from prediction.data.tracks import TrackSet
 from prediction.evaluate import levelk_outputs, load_data, prediction_metrics
-from prediction.features import FeatureConfig
-from prediction.labels import LabelConfig
 from prediction.levelk import LevelKConfig, LevelKPredictor
-from prediction.tracks import TrackSet
 from vehicle_models._version import __version__
 
 __all__ = [

@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from prediction.dataset import build_samples
+from prediction.data.dataset import build_samples
+from prediction.data.features import FeatureConfig
+from prediction.data.labels import LabelConfig
 from prediction.evaluate import load_data, prediction_metrics
-from prediction.features import FeatureConfig
-from prediction.fusion import _normalise, expand_proba
-from prediction.labels import LabelConfig
+from prediction.fusion import expand_proba, normalise_probabilities
 from prediction.svm import (
     SVMManeuverClassifier,
     capped_subsample,
@@ -233,7 +233,7 @@ def compare(data_dir: Path, horizons: tuple[float, ...] = (3.0,), calls: int = 4
                 est.fit(X[sub], y[sub], sample_weight=sw)
                 fit_s = time.perf_counter() - t0
                 fast = getattr(est, "predict_proba_validated", est.predict_proba)
-                proba = _normalise(expand_proba(fast(te.X), est.classes_))
+                proba = normalise_probabilities(expand_proba(fast(te.X), est.classes_))
                 ref = est.reference_proba(te.X)
                 m = prediction_metrics(proba, te)
                 pred = np.argmax(proba, axis=1)

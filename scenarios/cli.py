@@ -370,7 +370,7 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
-# predict: level-k prediction of a scene file (library: prediction.levelk, prediction.scene_io)
+# predict: level-k prediction of a scene file (library: prediction.levelk, prediction.data.scene_io)
 # ------------------------------------------------------------------------------------------------
 def _add_predict(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -397,8 +397,8 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_predict(args: argparse.Namespace) -> int:
+    from prediction.data.scene_io import load_scene, prediction_to_mapping
     from prediction.levelk import LevelKPredictor, load_config
-    from prediction.scene_io import load_scene, prediction_to_mapping
 
     targets = None
     if args.targets:

@@ -7,7 +7,7 @@
 1. :func:`simulated_tracksets` drives :data:`TRAINING_SEEDS` seeded stretches of three-lane highway
    traffic (no truck in them: the model learns the drivers, not the truck) for
    :data:`TRAINING_DURATION` s each — IDM + MOBIL drivers and level-k drivers mixed as in the suite's
-   random traffic — and logs every vehicle at 10 Hz into :class:`prediction.tracks.TrackSet` objects
+   random traffic — and logs every vehicle at 10 Hz into :class:`prediction.data.tracks.TrackSet` objects
    (the same type the NGSIM/CommonRoad loaders produce);
 2. :func:`prediction.fusion.train_fusion_model` trains the SVM on them and fits its fusion with the
    level-k prior (:func:`prediction.fusion.default_levelk_factory`).
@@ -87,7 +87,7 @@ def simulated_tracksets(
     seeds: tuple[int, ...] = TRAINING_SEEDS, duration: float = TRAINING_DURATION, dt: float = 0.05
 ) -> list:
     """Traffic-only simulations (no truck), each logged at :data:`SAMPLE_DT` into a ``TrackSet``."""
-    from prediction.tracks import Track, TrackSet
+    from prediction.data.tracks import Track, TrackSet
 
     out = []
     every = int(round(SAMPLE_DT / dt))

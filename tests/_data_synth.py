@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prediction.tracks import Track, TrackSet
+from prediction.data.tracks import Track, TrackSet
 from vehicle_models.maneuvers import quintic_profile
 from vehicle_models.scene import LaneNumbering, Road
 

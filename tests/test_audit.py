@@ -44,7 +44,7 @@ def test_audit_command(capsys, tmp_path):
 
 
 def test_commonroad_extra_missing_says_how_to_install(monkeypatch, tmp_path):
-    from prediction.commonroad import load_commonroad_xml
+    from prediction.data.commonroad import load_commonroad_xml
     from prediction.guards import DataFormatError
 
     real_import = builtins.__import__

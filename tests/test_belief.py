@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from prediction.belief import (
+from prediction.levelk.belief import (
     BeliefConfig,
     BeliefTracker,
     level_distances,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _data_synth import make_trackset
 
-from prediction.ngsim import write_ngsim_csv
+from prediction.data.ngsim import write_ngsim_csv
 from scenarios.cli import main
 
 

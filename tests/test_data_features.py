@@ -10,8 +10,8 @@ from _data_synth import DT, ROAD, make_track, make_trackset
 from hypothesis import given
 from hypothesis import strategies as st
 
-from prediction.dataset import build_samples
-from prediction.features import (
+from prediction.data.dataset import build_samples
+from prediction.data.features import (
     FEATURE_NAMES,
     NEIGHBOURHOOD_LENGTH,
     NEIGHBOURHOOD_WIDTH,
@@ -22,10 +22,10 @@ from prediction.features import (
     neighbourhood,
     track_features,
 )
+from prediction.data.labels import LabelConfig, label_samples, lane_change_events
+from prediction.data.packaging import ego_samples, package, read_ego_sample
+from prediction.data.tracks import Track, TrackSet
 from prediction.guards import DataFormatError
-from prediction.labels import LabelConfig, label_samples, lane_change_events
-from prediction.packaging import ego_samples, package, read_ego_sample
-from prediction.tracks import Track, TrackSet
 from vehicle_models.maneuvers import Maneuver
 
 CFG = FeatureConfig()

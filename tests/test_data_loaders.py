@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from _data_synth import ROAD, make_track, make_trackset
 
-from prediction.commonroad import load_commonroad_xml
+from prediction.data.commonroad import load_commonroad_xml
+from prediction.data.ngsim import NgsimOptions, load_ngsim_csv, load_ngsim_csv_all, write_ngsim_csv
+from prediction.data.tracks import Track, TrackSet
 from prediction.guards import DataFormatError, check_xml_safe, inside
-from prediction.ngsim import NgsimOptions, load_ngsim_csv, load_ngsim_csv_all, write_ngsim_csv
-from prediction.tracks import Track, TrackSet
 from vehicle_models import units
 
 COIFMAN = "ngsim_i80_coifman/trajectories.csv"
@@ -42,7 +42,7 @@ def test_full_column_round_trip(tmp_path):
 
 
 def test_fast_and_checking_readers_agree(tmp_path, monkeypatch):
-    import prediction.ngsim as ngsim
+    import prediction.data.ngsim as ngsim
 
     path = write_ngsim_csv(make_trackset(seed=5), tmp_path / "f.csv")
     fast = load_ngsim_csv(path)
@@ -151,7 +151,7 @@ def test_malformed_ngsim_names_file_line_and_problem(tmp_path, text, match):
 
 
 def test_absurd_vehicle_count_refused(tmp_path, monkeypatch):
-    import prediction.ngsim as ngsim
+    import prediction.data.ngsim as ngsim
 
     monkeypatch.setattr(ngsim, "MAX_VEHICLES_PER_SCENE", 2)
     text = "Vehicle_ID,Frame_ID,Local_Y,Lane_ID\n1,1,2,1\n2,1,30,1\n3,1,60,1\n"

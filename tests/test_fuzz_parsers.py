@@ -25,13 +25,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from prediction.calibrate import PAIR_COLUMNS, load_pairs
-from prediction.commonroad import load_commonroad_xml
+from prediction.data.commonroad import load_commonroad_xml
+from prediction.data.ngsim import load_ngsim_csv, write_ngsim_csv
+from prediction.data.packaging import package_trackset, read_ego_sample
+from prediction.data.scene_io import load_scene, save_scene
+from prediction.data.tracks import TrackSet
 from prediction.levelk import LevelKConfig, load_config
 from prediction.model_io import read_model_file, write_model_file
-from prediction.ngsim import load_ngsim_csv, write_ngsim_csv
-from prediction.packaging import package_trackset, read_ego_sample
-from prediction.scene_io import load_scene, save_scene
-from prediction.tracks import TrackSet
 from scenarios.scenario_io import load_scenarios, write_scenarios
 from scenarios.stress import draw_case
 from vehicle_models.config import dataclass_from_mapping, dataclass_to_mapping, load_toml

@@ -20,8 +20,8 @@ from prediction.levelk import (
     predict_targets,
     solve_levels,
 )
-from prediction.policies import PolicyFamily, build_policies
-from prediction.reward import DesiredSpeedConfig, desired_speeds, horizon_values
+from prediction.levelk.policies import PolicyFamily, build_policies
+from prediction.levelk.reward import DesiredSpeedConfig, desired_speeds, horizon_values
 from vehicle_models.config import ConfigError
 from vehicle_models.maneuvers import (
     MANEUVER_LABELS,
@@ -222,15 +222,15 @@ def _tracks_repeat(sol, level):
 def test_fixed_point_levels_are_copied_with_the_same_numbers(scene):
     """A level whose tracks repeat the level below is copied, not recomputed: the solution is the one
     computed level by level, bit for bit."""
-    import prediction.levelk as lk
+    import prediction.levelk.kernels.game as lk
 
     cfg = dataclasses.replace(CFG, levels=3)
     fast = solve_levels(scene, cfg)
-    lk._REUSE_FIXED_POINT = False
+    lk.REUSE_FIXED_POINT = False
     try:
         slow = solve_levels(scene, cfg)
     finally:
-        lk._REUSE_FIXED_POINT = True
+        lk.REUSE_FIXED_POINT = True
     names = ("x", "y", "v", "lane", "values", "probabilities", "labels", "maneuver_probabilities", "best")
     for name in names:
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
@@ -296,7 +296,7 @@ def test_setup_kernel_gives_the_numpy_forms_numbers(
 ):
     """solve_levels' compiled set-up (candidates, pruning, lane changes in progress, clipped
     accelerations) gives the arrays of the NumPy form it replaced, bit for bit."""
-    from prediction.levelk import _setup_kernel
+    from prediction.levelk.kernels import setup_kernel as _setup_kernel
 
     vehicles = tuple(
         dataclasses.replace(veh, y=veh.y + dy[i], vy=vy[i], a=a[i]) for i, veh in enumerate(scene.vehicles)
@@ -627,7 +627,7 @@ def test_documented_configuration_is_the_default(tmp_path):
 )
 @settings(max_examples=300, deadline=None)
 def test_history_quantile_is_numpys_number(values, q):
-    from prediction.levelk import _quantile_linear
+    from prediction.levelk.history import quantile_linear as _quantile_linear
 
     assert _quantile_linear(values, q) == float(np.quantile(values, q))
     assert math.isnan(_quantile_linear([*values, math.nan], q))
@@ -644,7 +644,7 @@ def test_history_quantile_is_numpys_number(values, q):
 def test_history_keeps_each_window_sorted(samples):
     """The predictor's running sorted speeds are, after every scene, the window's speeds sorted — so
     its desired-speed quantile is the one sorting the window would give (vehicles come and go)."""
-    from prediction.levelk import _quantile_linear
+    from prediction.levelk.history import quantile_linear as _quantile_linear
 
     cfg = LevelKConfig()  # the default "observed" desired speeds: the quantile over a window
     pred = LevelKPredictor(cfg)

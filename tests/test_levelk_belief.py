@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from prediction.levelk import LevelKConfig, LevelKPredictor, best_response
-from prediction.reward import DesiredSpeedConfig, desired_speeds
+from prediction.levelk.reward import DesiredSpeedConfig, desired_speeds
 from vehicle_models.maneuvers import CarFollowingParams, Maneuver, ManeuverParams, infer_lane_change, rollout
 from vehicle_models.scene import Road, Scene, VehicleState
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from prediction.levelk import LevelKConfig, lane_bounds_of, predict_scene, solve_levels
-from prediction.reward import RewardConfig, horizon_values, state_rewards
+from prediction.levelk.reward import RewardConfig, horizon_values, state_rewards
 from vehicle_models.maneuvers import CarFollowingParams, ManeuverParams, rollout
 from vehicle_models.scene import Exit, Road, Scene, VehicleState
 
@@ -93,7 +93,7 @@ def test_compiled_reward_equals_the_reference_with_map_features():
 def test_last_exit_point_rule():
     """A body entirely in an ending lane breaks the rule once a lane change started now could no
     longer take it out before the end (``x + v·t_out > end``); 2.9 s for a car with a 4.5 s change."""
-    from prediction.reward import leave_times
+    from prediction.levelk.reward import leave_times
 
     t_out = float(leave_times(np.array([WIDTH]), W, 4.5)[0])
     assert t_out == pytest.approx(2.9, abs=0.05)

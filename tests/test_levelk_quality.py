@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 
 from prediction.levelk import LevelKConfig, LevelKPredictor, predict_scene
-from prediction.reward import DesiredSpeedConfig
+from prediction.levelk.reward import DesiredSpeedConfig
 from vehicle_models.maneuvers import ManeuverParams
 from vehicle_models.scene import Road, Scene, VehicleState
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from _data_synth import DT, make_track
 
-from prediction.commonroad import CommonRoadOptions, load_commonroad_xml
-from prediction.ngsim import NgsimOptions, load_ngsim_csv, write_ngsim_csv
-from prediction.packaging import package, read_ego_sample
-from prediction.tracks import TrackSet
+from prediction.data.commonroad import CommonRoadOptions, load_commonroad_xml
+from prediction.data.ngsim import NgsimOptions, load_ngsim_csv, write_ngsim_csv
+from prediction.data.packaging import package, read_ego_sample
+from prediction.data.tracks import TrackSet
 from vehicle_models.scene import LaneNumbering, Road
 
 

@@ -56,8 +56,8 @@ def test_the_plug_in_example_runs_and_both_controllers_finish(tmp_path):
 
 
 def test_the_scene_file_example_is_valid_and_predicts_the_cut_in(tmp_path):
+    from prediction.data.scene_io import load_scene
     from prediction.levelk import LevelKPredictor
-    from prediction.scene_io import load_scene
 
     (doc,) = [b for b in _blocks("json") if '"levelk-acc/scene"' in b]
     path = tmp_path / "scene.json"

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from prediction.reward import (
+from prediction.levelk.reward import (
     RewardConfig,
     desired_speeds,
     discount_weights,

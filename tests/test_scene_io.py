@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from prediction.scene_io import (
+from prediction.data.scene_io import (
     MAX_VEHICLES,
     SceneFileError,
     load_scene,

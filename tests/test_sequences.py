@@ -4,7 +4,7 @@ sequence metrics."""
 import numpy as np
 import pytest
 
-from prediction.labels import (
+from prediction.data.labels import (
     PATTERNS,
     SequenceConfig,
     lateral_pattern,
@@ -93,7 +93,7 @@ def test_sequence_config_validation():
 # ------------------------------------------------------------------------------------------------
 def _double_config():
     from prediction.levelk import LevelKConfig
-    from prediction.policies import PolicyFamily
+    from prediction.levelk.policies import PolicyFamily
     from vehicle_models.maneuvers import ManeuverParams
 
     return LevelKConfig(

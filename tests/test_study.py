@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from _data_synth import DT, ROAD, make_trackset
 
+from prediction.data.ngsim import write_ngsim_csv
+from prediction.data.tracks import Track, TrackSet
 from prediction.evaluate import sequence_metrics
-from prediction.ngsim import write_ngsim_csv
-from prediction.tracks import Track, TrackSet
 from scenarios.cli import main
 from vehicle_models.maneuvers import quintic_profile
 
