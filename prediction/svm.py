@@ -3,7 +3,7 @@
 :class:`SVMManeuverClassifier` is a scikit-learn estimator (checked with ``parametrize_with_checks``):
 standardisation, then an ``SVC`` whose one-vs-rest scores are turned into probabilities by a Platt
 sigmoid per class (``CalibratedClassifierCV(method="sigmoid")``, stratified folds). Inputs are the
-motion features of :mod:`prediction.features` — no neighbour information, which is the level-k
+motion features of :mod:`prediction.data.features` — no neighbour information, which is the level-k
 predictor's job.
 
 Calibration (``calibration``):
@@ -43,6 +43,7 @@ in the number of samples).
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -53,9 +54,10 @@ from sklearn.model_selection import GridSearchCV, GroupKFold, StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
+from sklearn.utils import check_array
 from sklearn.utils.class_weight import compute_class_weight
 from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
+from sklearn.utils.validation import check_is_fitted, validate_data
 
 __all__ = [
     "CALIBRATIONS",
@@ -202,6 +204,29 @@ def class_weights(
     return prior, compute_class_weight(class_weight, classes=classes, y=y)
 
 
+def _sample_weights(sample_weight, n_samples: int) -> np.ndarray:
+    """``sample_weight`` as an ``(n_samples,)`` array (a number: the same weight for all), checked
+    as scikit-learn's estimators check it (1-D, one per sample, not all zero)."""
+    if isinstance(sample_weight, numbers.Number):
+        sw = np.full(n_samples, sample_weight)
+    else:
+        sw = check_array(
+            sample_weight,
+            accept_sparse=False,
+            ensure_2d=False,
+            dtype=[np.float64, np.float32],
+            order="C",
+            input_name="sample_weight",
+        )
+        if sw.ndim != 1:
+            raise ValueError(f"sample_weight must be a number or a 1-D array of {n_samples}, got {sw.ndim}-D")
+        if sw.shape != (n_samples,):
+            raise ValueError(f"sample_weight.shape == {sw.shape}, expected {(n_samples,)}")
+    if np.all(sw == 0):
+        raise ValueError("Sample weights must contain at least one non-zero number.")
+    return sw
+
+
 class SVMManeuverClassifier(ClassifierMixin, BaseEstimator):
     """Standardise → SVC → calibrated probabilities.
 
@@ -260,7 +285,7 @@ class SVMManeuverClassifier(ClassifierMixin, BaseEstimator):
         check_classification_targets(y)
         sw = None
         if sample_weight is not None:
-            sw = _check_sample_weight(sample_weight, X)
+            sw = _sample_weights(sample_weight, X.shape[0])
             keep = sw > 0  # a zero weight is the same as leaving the sample out
             X, y, sw = X[keep], y[keep], sw[keep]
             if y.size == 0:
