@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from prediction.levelk.belief import BeliefTracker
 from prediction.levelk.config import LevelKConfig, resolve_config
 from prediction.levelk.games import Workspace, solve_levels
 from prediction.levelk.history import quantile_sorted
@@ -38,8 +39,6 @@ class LevelKPredictor:
     """
 
     def __init__(self, config: LevelKConfig | None = None) -> None:
-        from prediction.levelk.belief import BeliefTracker
-
         self.config = cfg = resolve_config(config)
         self.beliefs = BeliefTracker(
             cfg.n_levels,
