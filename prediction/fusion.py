@@ -607,7 +607,7 @@ class FusedPredictor:
             vid: [m for m in Maneuver if m.label not in covered and f[m] >= MIN_HYPOTHESIS_PROBABILITY]
             for vid, f, (_, covered) in zip(targets, fused_rows, own, strict=True)
         }
-        rolled = _rollout_hypotheses(scene, missing, dict(zip(targets, fused_rows, strict=True)))
+        rolled = rollout_hypotheses(scene, missing, dict(zip(targets, fused_rows, strict=True)))
         out: dict[int, TargetPrediction] = {}
         for vid, fused, lk_tp, (hyps, _) in zip(targets, fused_rows, lk_tps, own, strict=True):
             out[vid] = trusted_target_prediction(  # (its probabilities checked there)
@@ -658,7 +658,7 @@ def _capped(hyps: list[Hypothesis]) -> tuple[Hypothesis, ...]:
     return tuple(_reweighted(h, h.probability / total) for h in hyps)
 
 
-def _rollout_hypotheses(
+def rollout_hypotheses(
     scene: Scene, maneuvers: Mapping[int, Sequence[Maneuver]], fused: Mapping[int, np.ndarray]
 ) -> dict[int, list[Hypothesis]]:
     """Single-vehicle maneuver-model trajectories (each reacting to every other vehicle of the scene

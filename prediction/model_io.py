@@ -59,7 +59,9 @@ FORMAT_HISTORY: dict[int, str] = {
     2: "one SVC + sigmoids on out-of-fold decision values, with the arrays of the fast prediction path",
 }
 MAX_MODEL_BYTES = 512 * 1024**2  # bytes, per member and for the file
-# The only types a model payload may rebuild besides the built-ins skops always trusts.
+# The only types a model payload may rebuild besides the built-ins skops always trusts. A file names
+# them by module path: moving one of these classes (e.g. prediction.svm.SVMManeuverClassifier) breaks the
+# files already written unless the old path is mapped to the new one here or FORMAT_VERSION is bumped.
 TRUSTED_TYPES: tuple[str, ...] = (
     "prediction.svm.SVMManeuverClassifier",
     "sklearn.calibration._CalibratedClassifier",

@@ -17,10 +17,10 @@ from hypothesis.extra.numpy import arrays
 from prediction.fusion import (
     FusedPredictor,
     FusionModel,
-    _rollout_hypotheses,
     balanced_log_loss,
     fit_poe,
     poe,
+    rollout_hypotheses,
     train_fusion_model,
 )
 from prediction.model_io import ModelFileError, read_model_file, write_model_file
@@ -244,7 +244,7 @@ def test_batched_rollout_hypotheses_equal_one_rollout_per_target():
     scene = Scene(3.0, road, vehicles, ego_id=0)
     wanted = {1: [Maneuver.LEFT, Maneuver.DECELERATE], 2: [Maneuver.LEFT], 3: [Maneuver.RIGHT, Maneuver.KEEP]}
     fused = {vid: np.full(5, 0.2) for vid in wanted}
-    batched = _rollout_hypotheses(scene, wanted, fused)
+    batched = rollout_hypotheses(scene, wanted, fused)
     t_rel = np.arange(101) * 0.05
     for vid, ms in wanted.items():
         me = scene.vehicle(vid)
