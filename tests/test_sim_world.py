@@ -9,7 +9,7 @@ import numpy as np
 from test_sim_support import ConstantController
 
 from scenarios.sim import Oracle, SimOptions, TrafficWorld, World, run_loop
-from scenarios.suite import EgoSpec, RoadSpec, Scenario, VehicleSpec
+from scenarios.spec import EgoSpec, RoadSpec, Scenario, VehicleSpec
 from vehicle_models.roles import Trajectory
 from vehicle_models.scene import Road
 

@@ -20,7 +20,7 @@ import numpy as np
 from scenarios.perception import SOLVER_FAULTS, FaultRecord, FaultSpec, Perception
 from scenarios.sim.options import MAX_COMMAND, SimOptions
 from scenarios.sim.result import SERIES_COLUMNS
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario
 from vehicle_models.fuel import CirclesFuelModel
 from vehicle_models.roles import (
     Command,

@@ -33,7 +33,7 @@ from scenarios.sim.options import SimOptions
 from scenarios.sim.result import RunResult
 from scenarios.sim.traffic_world import TrafficWorld
 from scenarios.sim.world import World
-from scenarios.suite import EGO_ID, Scenario
+from scenarios.spec import EGO_ID, Scenario
 from scenarios.traffic import Body, LevelKPolicy
 from vehicle_models.roles import Controller, Observation
 from vehicle_models.scene import VehicleState

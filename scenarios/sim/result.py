@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenarios.perception import FaultRecord
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario
 
 __all__ = ["SERIES_COLUMNS", "RunResult"]
 

@@ -1,7 +1,7 @@
 """The project's traffic (:class:`scenarios.traffic.Traffic`) as a :class:`scenarios.sim.world.World`.
 
 The truck is a body in the traffic (its drivers see and react to it); the road is the scenario's
-with its map features (:func:`scenarios.suite.scenario_road`: a merge lane's end), so the traffic's
+with its map features (:func:`scenarios.spec.scenario_road`: a merge lane's end), so the traffic's
 level-k drivers and the truck's predictor both know where the on-ramp ends; the grade is the
 scenario's profile.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from scenarios.sim.checks import traffic_overlaps
 from scenarios.sim.options import SimOptions, grade_at
 from scenarios.sim.oracle import TrafficOracle
-from scenarios.suite import Scenario, scenario_road
+from scenarios.spec import Scenario, scenario_road
 from scenarios.traffic import Body, LevelKPolicy, Traffic, build_traffic
 
 __all__ = ["TrafficWorld", "traffic_rows"]

@@ -13,7 +13,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from scenarios.sim.options import SimOptions
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario
 from scenarios.sumo.network import SumoNetwork, write_xml
 from scenarios.sumo.options import TRUCK_ID, SumoOptions
 
@@ -73,10 +73,10 @@ def record_demand(
     sumo_options: SumoOptions,
 ) -> Demand:
     """Routes file of a project record: one vType and one vehicle per traffic vehicle, and the truck."""
-    from scenarios.traffic import REPLAY_KIND, _driver_table
+    from scenarios.traffic import REPLAY_KIND, driver_table
 
     rng = np.random.default_rng([int(seed), int(scenario.seed)])
-    rows = _driver_table(scenario, rng, options.traffic, scenario.ego.speed)
+    rows = driver_table(scenario, rng, options.traffic, scenario.ego.speed)
     root = ET.Element("routes")
     truck_vtype(root, options, sumo_options)
     limit = scenario.road.speed_limit

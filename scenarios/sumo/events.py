@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from scenarios.suite import EventSpec
+from scenarios.spec import EventSpec
 from scenarios.sumo.network import SumoFrame
 from scenarios.sumo.options import SPEED_MODE_ALL_CHECKS, SPEED_MODE_HARD_BRAKE
 

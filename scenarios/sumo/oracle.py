@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from scenarios.sim.options import ORACLE_CHECK_HORIZON, SimOptions
-from scenarios.suite import EGO_ID
+from scenarios.spec import EGO_ID
 from scenarios.sumo.backend import SumoSim
 from scenarios.sumo.events import SumoEvents
 from scenarios.sumo.network import SumoFrame

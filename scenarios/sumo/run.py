@@ -13,7 +13,7 @@ from typing import Any
 from scenarios.sim.loop import run_loop
 from scenarios.sim.options import SimOptions
 from scenarios.sim.result import RunResult
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario
 from scenarios.sumo.backend import SumoError, SumoSim, choose_backend, require_sumo
 from scenarios.sumo.demand import Demand, format_number, record_demand, record_extent
 from scenarios.sumo.network import SumoNetwork, build_network

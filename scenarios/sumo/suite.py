@@ -1,6 +1,6 @@
 """SUMO-native scenarios and the SUMO suite: traffic that no project model shapes.
 
-A :class:`SumoScenario` is a project :class:`~scenarios.suite.Scenario` (title, road, the truck's start,
+A :class:`SumoScenario` is a project :class:`~scenarios.spec.Scenario` (title, road, the truck's start,
 distance, duration, optional merge, seed, tags — the same strict TOML fields) with an optional
 ``[scenario.sumo]`` table, :class:`SumoDemand`. With it, SUMO generates the traffic itself:
 
@@ -48,8 +48,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from scenarios.scenario_io import check_unique_titles, parse_scenarios
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario, check_unique_titles, parse_scenarios
 from scenarios.sumo.demand import Demand as _Demand
 from scenarios.sumo.demand import format_number as _fmt
 from scenarios.sumo.demand import truck_vtype as _truck_vtype
@@ -207,7 +206,7 @@ def resolve_sumo_scenarios(
     converted (without real-traffic replays, which have no SUMO driver); a path: a SUMO scenario file
     (a plain project scenario file is one too). ``scenario_files`` are added (alone: the whole run).
     """
-    from scenarios.scenario_io import load_default_suite
+    from scenarios.spec import load_default_suite
 
     out: list[Scenario] = []
     where: list[str] = []

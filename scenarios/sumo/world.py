@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from scenarios.sim.options import SimOptions, grade_at
-from scenarios.suite import Scenario
+from scenarios.spec import Scenario
 from scenarios.sumo.backend import SumoError
 from scenarios.sumo.demand import Demand, format_number
 from scenarios.sumo.events import SumoEvents
