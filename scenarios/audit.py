@@ -1,4 +1,4 @@
-"""Dependency audit: no dependency of the default install with a known vulnerability (issue 10).
+"""Dependency audit: no dependency of the default install with a known vulnerability.
 
 Two checks, both reported by ``levelk-acc audit``:
 

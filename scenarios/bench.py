@@ -99,11 +99,11 @@ def bench_sim(
     """The benchmark of the module docstring: ``cycles`` control cycles of ``mpc-levelk`` with
     ``options`` (its controller options; default: the product's), the default fusion model
     (``model="default"``) or ``model`` (a file, ``None``: level-k alone)."""
+    from scenarios.campaign import limit_threads
     from scenarios.controllers import ControllerSpec, build_controller
     from scenarios.default_model import default_model_path
-    from scenarios.evaluate import _limit_threads
 
-    _limit_threads()
+    limit_threads()
     dt = SimOptions().dt
     if model == "default":
         model_path = default_model_path(train=False)

@@ -333,7 +333,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
         "--quick", action="store_true", help="smoke run: every scenario at a quarter of its distance"
     )
     _add_set_option(p)
-    # issue 8: the SUMO co-simulation (docs/sumo.md)
+    # the SUMO co-simulation (docs/sumo.md)
     p.add_argument(
         "--simulator",
         choices=("project", "sumo"),
@@ -347,19 +347,17 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 
 def _run_evaluate(args: argparse.Namespace) -> int:
     from scenarios.evaluate import evaluate_command
-    from scenarios.report import summary_table_markdown
+    from scenarios.report import summary_table_markdown, sumo_summary_markdown
     from scenarios.sumo import SumoNotAvailable
 
     try:
         with _sigterm_as_interrupt():
             result = evaluate_command(args, command=_command_line())
-    except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
+    except SumoNotAvailable as exc:  # --simulator sumo without SUMO says how to install it
         raise UserError(str(exc)) from None
     print(summary_table_markdown(result.summary))
     print()
-    if "sumo" in result.summary:  # issue 8: both fuel models side by side
-        from scenarios.sumo_report import sumo_summary_markdown
-
+    if "sumo" in result.summary:  # a SUMO evaluation: both fuel models side by side
         print(sumo_summary_markdown(result.summary))
         print()
     print(
@@ -419,7 +417,7 @@ def _run_predict(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
-# audit: known vulnerabilities in the installed dependency closure (issue 10)
+# audit: known vulnerabilities in the installed dependency closure
 # ------------------------------------------------------------------------------------------------
 def _add_audit(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -504,7 +502,7 @@ def _run_stress(args: argparse.Namespace) -> int:
     try:
         with _sigterm_as_interrupt():
             result = stress_command(args, command=_command_line())
-    except SumoNotAvailable as exc:  # issue 8: --simulator sumo without SUMO says how to install it
+    except SumoNotAvailable as exc:  # --simulator sumo without SUMO says how to install it
         raise UserError(str(exc)) from None
     print(table_markdown(result.table))
     print()
@@ -517,7 +515,7 @@ def _run_stress(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------------
-# study: the seed's sensitivity studies (library: prediction.study; issue 9)
+# study: the seed's sensitivity studies (library: prediction.study)
 # ------------------------------------------------------------------------------------------------
 def _add_study(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(

@@ -80,12 +80,8 @@ def parse_controllers(text: str) -> tuple[str, ...]:
 
 
 def _make(name: str, predictor: Predictor | None = None, **options: Any) -> Controller:
-    try:
-        from acc_mpc import make_controller
-    except ImportError as exc:
-        raise RuntimeError(
-            f"controller {name!r} needs acc_mpc.make_controller, which is not importable: {exc}"
-        ) from None
+    from acc_mpc import make_controller  # the MPC stack (CasADi, numba) loads when a controller is built
+
     if predictor is None:
         return make_controller(name, **options)
     return make_controller(name, predictor=predictor, **options)
@@ -157,7 +153,7 @@ def make_levelk_predictor(model: str | None, levelk_scope: str = DEFAULT_LEVELK_
 
 
 def build_controller(spec: ControllerSpec) -> Controller:
-    """A fresh controller for ``spec`` (raises ``RuntimeError`` saying what is missing).
+    """A fresh controller for ``spec``.
 
     For ``mpc-levelk`` the options ``predict_every`` (module docstring) and ``levelk_scope``
     (:class:`prediction.fusion.FusedPredictor`) are this module's; the other options go to

@@ -9,7 +9,8 @@ import math
 import pytest
 from test_sim_support import make_test_controller
 
-from scenarios.evaluate import TIMING_FIELDS, evaluate, plan_runs, read_rows
+from scenarios.campaign import TIMING_FIELDS, plan_runs, read_rows
+from scenarios.evaluate import evaluate
 from scenarios.simulator import SimOptions
 from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
@@ -39,7 +40,7 @@ SCENARIOS = [_tiny("tiny a"), _tiny("tiny b", brake=2.0)]
 def _fixed_code_digest(monkeypatch):
     """Resume is tested on its own logic: a source file saved meanwhile (a shared working tree) would
     otherwise, rightly, make every run unfinished."""
-    monkeypatch.setattr("scenarios.evaluate.code_digest", lambda: "test-code")
+    monkeypatch.setattr("scenarios.campaign.plan.code_digest", lambda: "test-code")
 
 
 def failing_factory(spec):
@@ -174,10 +175,10 @@ def test_run_keys_and_digests():
 def test_provenance_is_the_code_at_the_start(tmp_path, monkeypatch):
     """A long evaluation records the commit it started from (the tree may change while it runs), and
     when it finished."""
-    import scenarios.report
+    import scenarios.evaluate
 
     events: list[str] = []
-    real = scenarios.report.provenance
+    real = scenarios.evaluate.provenance
 
     def recording(*args, **kwargs):
         events.append("provenance")
@@ -187,7 +188,7 @@ def test_provenance_is_the_code_at_the_start(tmp_path, monkeypatch):
         events.append("run")
         return make_test_controller(spec)
 
-    monkeypatch.setattr(scenarios.report, "provenance", recording)
+    monkeypatch.setattr(scenarios.evaluate, "provenance", recording)
     evaluate(SCENARIOS[:1], ["cth"], tmp_path / "ev", factory=factory, report=False)
     assert events == ["provenance", "run"]
     prov = json.loads((tmp_path / "ev" / "results.json").read_text())["provenance"]

@@ -7,9 +7,10 @@ import argparse
 import numpy as np
 import pytest
 
+from scenarios.campaign import code_digest
+from scenarios.campaign.inputs import resolve_scenarios
 from scenarios.controllers import ControllerSpec, build_controller, parse_controllers
 from scenarios.default_model import RECIPE, default_model_path, simulated_tracksets
-from scenarios.evaluate import code_digest, resolve_scenarios
 from scenarios.suite import default_suite
 
 
@@ -77,7 +78,7 @@ def test_bench_sim_reports_the_realtime_factor():
 
 
 def test_set_options_are_parsed_as_toml_values_and_checked_up_front():
-    from scenarios.evaluate import parse_controller_options
+    from scenarios.campaign.inputs import parse_controller_options
 
     names = ("cth", "mpc-cv", "mpc-levelk")
     got = parse_controller_options(

@@ -15,8 +15,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_sim_support import ConstantController, IDMTestController
 
+from scenarios.campaign import TIMING_FIELDS
 from scenarios.cli import main
-from scenarios.evaluate import TIMING_FIELDS, evaluate
+from scenarios.evaluate import evaluate
 from scenarios.scenario_io import load_scenarios, write_scenarios
 from scenarios.stress import (
     KINDS,
@@ -41,7 +42,7 @@ from vehicle_models.physics import braking_distance
 @pytest.fixture(autouse=True)
 def _fixed_code_digest(monkeypatch):
     """Resume is tested on its own logic (a source file saved meanwhile would redo every run)."""
-    monkeypatch.setattr("scenarios.evaluate.code_digest", lambda: "test-code")
+    monkeypatch.setattr("scenarios.campaign.plan.code_digest", lambda: "test-code")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -363,7 +364,7 @@ def test_cli_stress_user_errors(argv, message, capsys, tmp_path):
 
 
 def test_a_lead_that_eases_into_a_hard_stop_is_a_new_onset():
-    from scenarios.stress import _onsets
+    from scenarios.stress import onsets
 
     pv = _one_vehicle_preview(30.0, 25.0, 25.0, dt=0.05)
     a = np.where(pv.t >= 0.5, -1.5, 0.0)
@@ -372,7 +373,7 @@ def test_a_lead_that_eases_into_a_hard_stop_is_a_new_onset():
     a = np.where(v > 0, a, 0.0)
     x = 30.0 + 4.5 + np.concatenate(([0.0], np.cumsum(v[:-1] * 0.05)))
     pv = Preview(pv.t, x[None], v[None], a[None], pv.occupies, pv.length, pv.ids, pv.ghost_x, 25.0, 0)
-    times = [round(float(pv.t[k]), 2) for k, _, _ in _onsets(pv)]
+    times = [round(float(pv.t[k]), 2) for k, _, _ in onsets(pv)]
     assert times[:3] == [0.0, 0.5, 2.0]  # first leader, starts braking, brakes 5.5 m/s² harder
     # judged from the escalation (the ghost has not slowed), the case is not survivable
     assert not check_survivable(pv, Criterion())[0]

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from test_sim_support import make_test_controller
 
-from scenarios.evaluate import TIMING_FIELDS, WORKER_DIED, evaluate
+from scenarios.campaign import TIMING_FIELDS, WORKER_DIED
+from scenarios.evaluate import evaluate
 from scenarios.suite import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
 CONTROLLERS = ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]
@@ -40,7 +41,7 @@ SCENARIOS = [_tiny("tiny a"), _tiny("tiny b", brake=2.0), _tiny("tiny c", brake=
 
 @pytest.fixture(autouse=True)
 def _fixed_code_digest(monkeypatch):
-    monkeypatch.setattr("scenarios.evaluate.code_digest", lambda: "test-code")
+    monkeypatch.setattr("scenarios.campaign.plan.code_digest", lambda: "test-code")
 
 
 def interrupting_factory(spec, counter: str, after: int):
@@ -142,7 +143,7 @@ class _BreaksOnSecondSubmit(ProcessPoolExecutor):
 
 
 def test_a_pool_found_broken_at_submit_loses_no_run(tmp_path, monkeypatch):
-    monkeypatch.setattr("scenarios.evaluate.ProcessPoolExecutor", _BreaksOnSecondSubmit)
+    monkeypatch.setattr("scenarios.campaign.dispatch.ProcessPoolExecutor", _BreaksOnSecondSubmit)
     res = evaluate(
         SCENARIOS[:1], CONTROLLERS, tmp_path / "ev", factory=make_test_controller, workers=2, report=False
     )

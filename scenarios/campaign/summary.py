@@ -1,0 +1,139 @@
+"""The summary of an evaluation by controller, and the prediction benefit captured.
+
+Over the scenarios where *every* controller that has at least one valid run has a valid fuel figure (a
+collision, an error or an incomplete run removes that scenario from every controller's fuel figures,
+and the summary lists it): ``fuel_l_per_100km`` (KE-corrected fuel over the total distance),
+``fuel_saving_vs_cth_pct``, ``travel_time_delta_pct`` (and ``slower_than_baseline`` beyond 2 %); over
+every run: ``collisions``, ``min_gap_m``, ``min_ttc_s``, ``rms_jerk_mps3`` (time-weighted),
+``solve_ms_p50/p99`` and ``predict_ms_p50/p99`` (pooled over all control cycles), ``fallbacks``.
+``prediction_benefit_captured`` = (fuel_cv − fuel_levelk) / (fuel_cv − fuel_oracle) on the same
+scenarios (``None`` when a controller is missing or the oracle is not better than mpc-cv, when the
+ratio means nothing).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from scenarios.metrics import BASELINE, SLOWER_FLAG_PCT, percentile
+from vehicle_models import units
+
+__all__ = ["fuel_ok", "summarise"]
+
+
+def fuel_ok(row: Mapping[str, Any]) -> bool:
+    """Whether ``row`` is a finished run (``ok``) with a valid, finite KE-corrected fuel figure."""
+    return (
+        row.get("status") == "ok"
+        and bool(row.get("fuel_valid"))
+        and math.isfinite(float(row.get("fuel_corr_g", math.nan)))
+    )
+
+
+def summarise(
+    rows: Sequence[Mapping[str, Any]],
+    controllers: Sequence[str],
+    timing: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+) -> dict[str, Any]:
+    """Summary by controller and the prediction benefit captured (module docstring).
+
+    ``rows`` must already carry the baseline fields (:func:`scenarios.metrics.add_baseline_fields`).
+    ``timing`` optionally maps controller → ``{"solve_ms": all cycles, "predict_ms": all cycles}`` for
+    pooled percentiles (otherwise the per-run medians' and p99s' maxima are used).
+    """
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    by = {(r["scenario"], r["controller"]): r for r in rows}
+    with_valid = [c for c in controllers if any(fuel_ok(r) for r in rows if r["controller"] == c)]
+    common = [s for s in scenarios if all((s, c) in by and fuel_ok(by[(s, c)]) for c in with_valid)]
+    excluded = [s for s in scenarios if s not in common]
+
+    def total(c: str, field_name: str) -> float:
+        return float(sum(float(by[(s, c)][field_name]) for s in common))
+
+    summary: dict[str, Any] = {}
+    base_fuel = total(BASELINE, "fuel_corr_g") if BASELINE in with_valid and common else math.nan
+    base_time = total(BASELINE, "travel_time_s") if BASELINE in with_valid and common else math.nan
+    for c in controllers:
+        mine = [r for r in rows if r["controller"] == c]
+        ran = [r for r in mine if r.get("status") != "error"]
+        entry: dict[str, Any] = {
+            "runs": len(mine),
+            "errors": sum(1 for r in mine if r.get("status") == "error"),
+            "incomplete": sum(1 for r in mine if r.get("status") == "incomplete"),
+            "collisions": sum(1 for r in mine if bool(r.get("collision"))),
+            "fuel_scenarios": len(common) if c in with_valid else 0,
+        }
+        if c in with_valid and common:
+            fuel = total(c, "fuel_corr_g")
+            dist = total(c, "distance_m")
+            ttime = total(c, "travel_time_s")
+            entry["fuel_l_per_100km"] = float(units.l_per_100km(fuel, dist))
+            entry["fuel_saving_vs_cth_pct"] = 100.0 * (1.0 - fuel / base_fuel) if base_fuel > 0 else math.nan
+            entry["travel_time_delta_pct"] = 100.0 * (ttime / base_time - 1.0) if base_time > 0 else math.nan
+            entry["fuel_corr_g_total"] = fuel
+            entry["distance_m_total"] = dist
+            entry["travel_time_s_total"] = ttime
+        else:
+            for k in ("fuel_l_per_100km", "fuel_saving_vs_cth_pct", "travel_time_delta_pct"):
+                entry[k] = math.nan
+        entry["slower_than_baseline"] = bool(
+            math.isfinite(entry["travel_time_delta_pct"]) and entry["travel_time_delta_pct"] > SLOWER_FLAG_PCT
+        )
+
+        def finite(name: str, rs: Sequence[Mapping[str, Any]] = ran) -> list[float]:
+            return [float(r[name]) for r in rs if r.get(name) is not None and math.isfinite(float(r[name]))]
+
+        gaps = finite("min_gap_m")
+        ttcs = [
+            float(r["min_ttc_s"])
+            for r in ran
+            if r.get("min_ttc_s") is not None and not math.isnan(float(r["min_ttc_s"]))
+        ]
+        entry["min_gap_m"] = min(gaps) if gaps else math.nan
+        entry["min_ttc_s"] = min(ttcs) if ttcs else math.nan
+        jerk = [
+            (float(r["rms_jerk_mps3"]), float(r["sim_time_s"]))
+            for r in ran
+            if math.isfinite(float(r.get("rms_jerk_mps3", math.nan)))
+        ]
+        tw = sum(t for _, t in jerk)
+        entry["rms_jerk_mps3"] = math.sqrt(sum(j * j * t for j, t in jerk) / tw) if tw > 0 else math.nan
+        entry["time_below_0p8s_gap_s"] = float(sum(finite("time_below_0p8s_gap_s")))
+        decel = finite("peak_decel_mps2")
+        entry["peak_decel_mps2"] = max(decel) if decel else math.nan
+        entry["fallbacks"] = int(sum(int(r.get("fallbacks") or 0) for r in ran))
+        entry["faults"] = int(sum(int(r.get("faults") or 0) for r in ran))
+        pooled = (timing or {}).get(c)
+        for name in ("solve_ms", "predict_ms"):
+            if pooled is not None and np.size(pooled.get(name, [])):
+                arr = np.asarray(pooled[name], dtype=float)
+                entry[f"{name}_p50"] = percentile(arr, 50)
+                entry[f"{name}_p99"] = percentile(arr, 99)
+            else:
+                p50, p99 = finite(f"{name}_p50"), finite(f"{name}_p99")
+                entry[f"{name}_p50"] = float(np.median(p50)) if p50 else math.nan
+                entry[f"{name}_p99"] = max(p99) if p99 else math.nan
+        summary[c] = entry
+
+    captured: float | None = None
+    note = ""
+    need = ("mpc-cv", "mpc-levelk", "mpc-oracle")
+    if all(n in summary and math.isfinite(summary[n]["fuel_l_per_100km"]) for n in need):
+        f_cv, f_lk, f_or = (summary[n]["fuel_corr_g_total"] for n in need)
+        if f_cv - f_or > 1e-9:
+            captured = (f_cv - f_lk) / (f_cv - f_or)
+        else:
+            note = "the oracle used no less fuel than mpc-cv: there is no prediction benefit to capture"
+    else:
+        note = "needs valid runs of mpc-cv, mpc-levelk and mpc-oracle"
+    return {
+        "summary": summary,
+        "prediction_benefit_captured": captured,
+        "prediction_benefit_note": note,
+        "fuel_scenarios": common,
+        "excluded_scenarios": excluded,
+    }

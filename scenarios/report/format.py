@@ -1,0 +1,197 @@
+"""The report's tables as text: the summary by controller, each scenario's runs, the provenance
+lines; numbers formatted for people here (km/h via :mod:`vehicle_models.units`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from scenarios.metrics import BASELINE, MIN_TIME_GAP
+from vehicle_models import units
+
+__all__ = [
+    "SCENARIO_HEADER",
+    "SUMMARY_HEADER",
+    "md_table",
+    "num",
+    "provenance_lines",
+    "scenario_rows",
+    "signed",
+    "summary_rows",
+    "summary_table_markdown",
+]
+
+
+def num(value: Any, digits: int = 1, inf: str = "∞") -> str:
+    """``value`` to ``digits`` decimals; "–" for a missing or NaN value, ``inf`` for ±∞."""
+    if value is None:
+        return "–"
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if math.isnan(v):
+        return "–"
+    if math.isinf(v):
+        return inf
+    return f"{v:.{digits}f}"
+
+
+def signed(value: Any, digits: int = 1) -> str:
+    """:func:`num` with a "+" before a positive figure."""
+    text = num(value, digits)
+    if text not in ("–", "∞") and not text.startswith("-"):
+        text = "+" + text
+    return text
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+SUMMARY_HEADER = (
+    "controller",
+    "fuel L/100 km",
+    "saving vs cth %",
+    "travel time Δ %",
+    "collisions",
+    "min gap m",
+    "min TTC s",
+    f"time gap < {MIN_TIME_GAP} s (s)",
+    "RMS jerk m/s³",
+    "solve p50/p99 ms",
+    "predict p50/p99 ms",
+    "fallbacks",
+)
+
+
+def summary_rows(doc: Mapping[str, Any]) -> list[list[str]]:
+    """The summary table's cells (:data:`SUMMARY_HEADER`), one row per controller."""
+    rows = []
+    for name, s in doc["summary"].items():
+        delta = signed(s.get("travel_time_delta_pct"))
+        if s.get("slower_than_baseline"):
+            delta += " ⚠ slower"
+        rows.append(
+            [
+                name,
+                num(s.get("fuel_l_per_100km"), 2),
+                "(baseline)" if name == BASELINE else signed(s.get("fuel_saving_vs_cth_pct"), 2),
+                "(baseline)" if name == BASELINE else delta,
+                str(s.get("collisions", 0)),
+                num(s.get("min_gap_m"), 1),
+                num(s.get("min_ttc_s"), 2),
+                num(s.get("time_below_0p8s_gap_s"), 1),
+                num(s.get("rms_jerk_mps3"), 2),
+                f"{num(s.get('solve_ms_p50'), 2)} / {num(s.get('solve_ms_p99'), 2)}",
+                f"{num(s.get('predict_ms_p50'), 2)} / {num(s.get('predict_ms_p99'), 2)}",
+                str(s.get("fallbacks", 0)),
+            ]
+        )
+    return rows
+
+
+def summary_table_markdown(doc: Mapping[str, Any]) -> str:
+    """The summary table (Markdown) and the prediction benefit line, as the CLI prints them."""
+    table = md_table(SUMMARY_HEADER, summary_rows(doc))
+    cap = doc.get("prediction_benefit_captured")
+    note = doc.get("prediction_benefit_note") or ""
+    line = (
+        f"Prediction benefit captured (fuel_cv − fuel_levelk)/(fuel_cv − fuel_oracle): {num(cap, 2)}"
+        if cap is not None
+        else f"Prediction benefit captured: – ({note})"
+    )
+    n = len(doc.get("fuel_scenarios", []))
+    excluded = doc.get("excluded_scenarios", [])
+    extra = f"Fuel figures over {n} scenario(s) valid for every controller"
+    if excluded:
+        extra += f"; excluded (collision, error or incomplete for some controller): {', '.join(excluded)}"
+    return f"{table}\n\n{line}\n\n{extra}."
+
+
+SCENARIO_HEADER = (
+    "controller",
+    "status",
+    "fuel L/100 km",
+    "saving %",
+    "travel time s",
+    "Δ time %",
+    "mean km/h",
+    "min gap m",
+    "min TTC s",
+    "< 0.8 s (s)",
+    "peak decel m/s²",
+    "RMS jerk m/s³",
+    "fallbacks",
+    "faults",
+)
+
+
+def scenario_rows(rows: Sequence[Mapping[str, Any]]) -> list[list[str]]:
+    """A scenario table's cells (:data:`SCENARIO_HEADER`), one row per run."""
+    out = []
+    for r in rows:
+        status = str(r.get("status"))
+        if status == "collision":
+            status = f"collision ({r.get('collision_kind')}, t={num(r.get('collision_time_s'), 1)} s)"
+        elif status == "error":
+            status = "error: " + str(r.get("error", ""))[:120]
+        delta = signed(r.get("travel_time_delta_pct"))
+        if r.get("slower_than_baseline"):
+            delta += " ⚠"
+        mean_kmh = r.get("mean_speed_mps")
+        out.append(
+            [
+                str(r.get("controller")),
+                status,
+                num(r.get("fuel_l_per_100km"), 2),
+                "–" if r.get("controller") == BASELINE else signed(r.get("fuel_saving_vs_cth_pct"), 2),
+                num(r.get("travel_time_s"), 1),
+                "–" if r.get("controller") == BASELINE else delta,
+                num(units.mps_to_kmh(float(mean_kmh)) if mean_kmh is not None else math.nan, 1),
+                num(r.get("min_gap_m"), 1),
+                num(r.get("min_ttc_s"), 2),
+                num(r.get("time_below_0p8s_gap_s"), 1),
+                num(r.get("peak_decel_mps2"), 2),
+                num(r.get("rms_jerk_mps3"), 2),
+                str(r.get("fallbacks", 0)),
+                str(r.get("faults", 0)),
+            ]
+        )
+    return out
+
+
+def provenance_lines(prov: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The provenance header as ``(label, text)`` pairs."""
+    m = prov.get("machine", {})
+    versions = prov.get("versions", {})
+    lines = [
+        ("levelk-acc", str(prov.get("levelk_acc_version"))),
+        (
+            "git commit",
+            f"{prov.get('git_commit')}{' (uncommitted changes)' if prov.get('git_dirty') else ''}",
+        ),
+        (
+            "date (UTC)",
+            f"started {prov.get('date_utc')}"
+            + (f", finished {prov['finished_utc']}" if prov.get("finished_utc") else ""),
+        ),
+        (
+            "machine",
+            f"{m.get('hostname')} · {m.get('platform')} · {m.get('processor')} · {m.get('cpu_count')} CPUs · "
+            f"Python {m.get('python')}",
+        ),
+        ("solvers and libraries", ", ".join(f"{k} {v}" for k, v in versions.items())),
+        ("seed", str(prov.get("seed"))),
+    ]
+    model = prov.get("model")
+    if model:
+        lines.append(("fusion model", f"{model.get('path')} (sha256 {str(model.get('sha256'))[:16]}…)"))
+    for key in ("command", "model_source", "suite"):
+        if prov.get(key):
+            lines.append((key.replace("_", " "), str(prov[key])))
+    return lines
