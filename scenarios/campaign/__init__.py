@@ -8,7 +8,7 @@ and the SUMO evaluation share it::
        ▼
     store.split_finished  --resume: the runs already stored with the same digest are not redone
        ▼
-    runner.run_campaign   dispatch.dispatch (in process │ local process pool │ Dask) of
+    runner.run_campaign   dispatch.dispatch_runs (in process │ process pool │ Dask) of
        │                  run.execute_run, each result stored (store.store_run) as it comes back
        ▼
     OUT/runs/<key>.json   one file per run, written atomically
@@ -19,7 +19,7 @@ and the SUMO evaluation share it::
 :mod:`scenarios.campaign.sumo_fuel` adds SUMO's fuel figure to a SUMO evaluation.
 """
 
-from scenarios.campaign.dispatch import BACKENDS, WORKER_DIED, check_backend, dispatch
+from scenarios.campaign.dispatch import BACKENDS, WORKER_DIED, check_backend, dispatch_runs
 from scenarios.campaign.plan import SIMULATORS, RunSpec, code_digest, file_digest, plan_runs
 from scenarios.campaign.run import ControllerFactory, execute_run, limit_threads, simulator_runner
 from scenarios.campaign.runner import run_campaign
@@ -49,7 +49,7 @@ __all__ = [
     "atomic_json",
     "check_backend",
     "code_digest",
-    "dispatch",
+    "dispatch_runs",
     "execute_run",
     "file_digest",
     "finished_run",

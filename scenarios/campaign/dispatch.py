@@ -1,5 +1,5 @@
 """Where the runs of a campaign execute: in this process, in a local process pool (``--workers N``)
-or on a Dask cluster (``--backend dask``). :func:`dispatch` yields each run's result as it finishes;
+or on a Dask cluster (``--backend dask``). :func:`dispatch_runs` yields each run's result as it finishes;
 a run that cannot come back (its worker died) is yielded as a failed run, so the others go on.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 from scenarios.campaign.plan import RunSpec
 from scenarios.campaign.run import ControllerFactory, error_result, execute_run
 
-__all__ = ["BACKENDS", "WORKER_DIED", "check_backend", "dispatch"]
+__all__ = ["BACKENDS", "WORKER_DIED", "check_backend", "dispatch_runs"]
 
 BACKENDS = ("local", "dask")
 WORKER_DIED = "worker process died while running this case (killed or crashed), also when run alone"
@@ -29,7 +29,7 @@ def check_backend(backend: str, workers: int) -> None:
         raise ValueError(f"--workers must be at least 1, got {workers}")
 
 
-def dispatch(
+def dispatch_runs(
     specs: Sequence[RunSpec],
     *,
     backend: str,

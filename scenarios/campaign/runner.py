@@ -8,7 +8,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from scenarios.campaign.dispatch import dispatch
+from scenarios.campaign.dispatch import dispatch_runs
 from scenarios.campaign.plan import RunSpec
 from scenarios.campaign.run import ControllerFactory
 from scenarios.campaign.store import store_run
@@ -37,7 +37,7 @@ def run_campaign(
     ``keep`` maps a result to what is stored (default: all of it); ``on_result`` is called with the
     stored result after it is written and returns the progress bar's text. ``progress``: a tqdm bar
     (stderr) of ``total`` runs, ``skipped`` of them done already. The other options are
-    :func:`scenarios.campaign.dispatch.dispatch`'s.
+    :func:`scenarios.campaign.dispatch.dispatch_runs`'s.
     """
     bar = None
     if progress:
@@ -45,7 +45,7 @@ def run_campaign(
 
         bar = tqdm(total=total, initial=skipped, desc=desc, unit="run", dynamic_ncols=True)
     ran = 0
-    results = dispatch(
+    results = dispatch_runs(
         todo, backend=backend, workers=workers, scheduler=scheduler, factory=factory, post=post
     )
     try:

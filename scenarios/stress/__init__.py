@@ -20,7 +20,7 @@ Case ``i`` depends only on ``(seed, i)``: ``--n 1000`` begins with the cases of 
 sweep for one controller in another folder meets the same cases.
 
 Modules: :mod:`~scenarios.stress.criterion` (the survivability criterion: preview, onsets, full
-braking), :mod:`~scenarios.stress.cases` (drawing the cases), :mod:`~scenarios.stress.outcome` (a run's
+braking), :mod:`~scenarios.stress.cases` (drawing the cases), :mod:`~scenarios.stress.scoring` (a run's
 outcome: ISO 15622 limits, near misses), :mod:`~scenarios.stress.summary` (the per-controller table),
 :mod:`~scenarios.stress.sweep` (the sweep and the command).
 """
@@ -45,7 +45,7 @@ from scenarios.stress.criterion import (
     preview,
     required_decel,
 )
-from scenarios.stress.outcome import iso_metrics, outcome, stress_fields
+from scenarios.stress.scoring import iso_metrics, outcome, stress_fields
 from scenarios.stress.summary import summarise_stress, summary_markdown, table_markdown
 from scenarios.stress.sweep import (
     CASE_COLUMNS,

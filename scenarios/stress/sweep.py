@@ -32,7 +32,7 @@ from scenarios.scenario_io import write_scenarios
 from scenarios.simulator import SimOptions
 from scenarios.stress.cases import KINDS, StressCase, draw_cases_parallel
 from scenarios.stress.criterion import Criterion
-from scenarios.stress.outcome import outcome, stress_fields
+from scenarios.stress.scoring import outcome, stress_fields
 from scenarios.stress.summary import summarise_stress, summary_markdown
 from scenarios.sumo import require_sumo
 
