@@ -34,19 +34,22 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.campaign.dispatch import check_backend
+from scenarios.campaign.dispatch import WORKER_DIED, check_backend
 from scenarios.campaign.inputs import (
+    default_data_dir,
     parse_controller_options,
     resolve_model,
     resolve_scenarios,
     run_options,
     with_scale,
 )
-from scenarios.campaign.plan import RunSpec, plan_runs
-from scenarios.campaign.run import ControllerFactory, execute_run, limit_threads
+from scenarios.campaign.plan import SIMULATORS, RunSpec, code_digest, plan_runs
+from scenarios.campaign.run import ControllerFactory, execute_run, limit_threads, simulator_runner
 from scenarios.campaign.runner import run_campaign
 from scenarios.campaign.store import (
+    RUNS_DIR,
     atomic_json,
+    finished_run,
     load_run,
     prepare_runs_dir,
     read_rows,
@@ -56,7 +59,7 @@ from scenarios.campaign.store import (
 )
 from scenarios.campaign.summary import summarise
 from scenarios.campaign.sumo_fuel import SUMO_COLUMNS, add_sumo_fuel_fields, sumo_fuel_summary
-from scenarios.campaign.table import CSV_COLUMNS, write_csv
+from scenarios.campaign.table import CSV_COLUMNS, TIMING_FIELDS, write_csv
 from scenarios.controllers import parse_controllers
 from scenarios.metrics import BASELINE, SLOWER_FLAG_PCT, add_baseline_fields
 from scenarios.report import provenance, utc_now, write_report
@@ -65,17 +68,33 @@ from scenarios.suite import Scenario
 from scenarios.sumo import TRUCK_EMISSION_CLASS, require_sumo, sumo_versions
 from scenarios.sumo_suite import resolve_sumo_scenarios
 
+# evaluate, evaluate_command and EvaluationResult are this module's; the others are the campaign
+# layer's, re-exported: users' code imported them from here before scenarios.campaign existed (new
+# code imports them from scenarios.campaign)
 __all__ = [
-    # the campaign layer's names, re-exported: users' code imports them from here
     "CSV_COLUMNS",
+    "RUNS_DIR",
+    "SIMULATORS",
+    "TIMING_FIELDS",
+    "WORKER_DIED",
     "EvaluationResult",
     "RunSpec",
+    "code_digest",
+    "default_data_dir",
     "evaluate",
     "evaluate_command",
     "execute_run",
+    "finished_run",
+    "parse_controller_options",
     "plan_runs",
     "read_rows",
+    "resolve_model",
+    "resolve_scenarios",
+    "run_options",
+    "simulator_runner",
     "summarise",
+    "with_scale",
+    "write_csv",
 ]
 
 # the name scenarios.fingerprint imports (until it imports scenarios.campaign.limit_threads)
