@@ -13,7 +13,14 @@ machine, solver versions).
 
 from scenarios.report.format import summary_table_markdown
 from scenarios.report.origin import provenance, utc_now
-from scenarios.report.render import write_report
+from scenarios.report.render import render_markdown, write_report
 from scenarios.report.sumo import sumo_summary_markdown
 
-__all__ = ["provenance", "summary_table_markdown", "sumo_summary_markdown", "utc_now", "write_report"]
+__all__ = [
+    "provenance",
+    "render_markdown",
+    "summary_table_markdown",
+    "sumo_summary_markdown",
+    "utc_now",
+    "write_report",
+]

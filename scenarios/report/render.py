@@ -30,7 +30,7 @@ from scenarios.report.plots import plot_fuel_saving, plot_safety, plot_scenario
 from scenarios.report.sumo import SUMO_HEADER, SUMO_SECTION_TITLE, sumo_rows, sumo_summary_markdown
 from scenarios.suite import slug
 
-__all__ = ["report_environment", "write_report"]
+__all__ = ["render_markdown", "report_environment", "write_report"]
 
 
 def report_environment() -> jinja2.Environment:
@@ -44,6 +44,12 @@ def report_environment() -> jinja2.Environment:
         keep_trailing_newline=True,
         undefined=jinja2.StrictUndefined,
     )
+
+
+def render_markdown(template: str, **context: Any) -> str:
+    """The Markdown page ``template`` (a file in ``templates/``) filled from ``context``; it ends with
+    one newline."""
+    return report_environment().get_template(template).render(context).rstrip("\n") + "\n"
 
 
 def _paragraphs(text: str) -> list[str]:

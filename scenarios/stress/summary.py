@@ -7,6 +7,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from scenarios.report import render_markdown
+
 __all__ = ["as_bool", "summarise_stress", "summary_markdown", "table_markdown"]
 
 
@@ -107,25 +109,8 @@ def _fmt(value: Any, nd: int) -> str:
 
 
 def summary_markdown(doc: Mapping[str, Any]) -> str:
-    """The sweep's summary page (criterion, command, table)."""
-    crit = doc["criterion"]
-    lines = [
-        "# Stress sweep",
-        "",
-        f"Command: `{doc['command']}`" if doc.get("command") else "",
-        "",
-        f"{doc['n']} cases (seed {doc['seed']}, sensor {doc['sensor']}, "
-        f"faults {'on' if doc['faults'] else 'off'}, simulator {doc.get('simulator', 'project')}): "
-        + ", ".join(f"{k} {v}" for k, v in doc["kinds"].items())
-        + f"; {doc['comfort_survivable_cases']} survivable within {crit['comfort_decel']} m/s². "
-        f"{doc['runs_finished']} of {doc['runs_planned']} runs finished.",
-        "",
-        f"Criterion: full braking at {crit['decel']} m/s² after {crit['reaction_time']:.2f} s keeps "
-        f"≥ {crit['margin']} m and TTC ≥ {crit['min_ttc']} s at every onset.",
-        "",
-        table_markdown(doc["table"]),
-        "",
-        f"Failing cases written: {len(doc['failures'])} (failures/index.csv).",
-        "",
-    ]
-    return "\n".join(lines)
+    """The sweep's summary page (criterion, command, table), from the template
+    ``scenarios/report/templates/stress_summary.md.j2``."""
+    return render_markdown(
+        "stress_summary.md.j2", doc=doc, crit=doc["criterion"], table=table_markdown(doc["table"])
+    )
