@@ -4,7 +4,7 @@ Pipeline::
 
     draw_case(i, seed)         scenario i from numpy.random.default_rng([seed, i]): a cut-in, a braking
        │                       lead, a cut-out revealing a slow or stopped vehicle, or random traffic;
-       │                       redrawn until it meets the survivability criterion (below)
+       │                       redrawn until it meets the survivability criterion (stress.criterion)
        ▼
     scenarios.campaign         plan_runs / the local, process-pool or Dask dispatch / execute_run with
        │                       the extra metrics of :func:`stress_fields` computed where each run ran
