@@ -83,7 +83,7 @@ def _scenarios(seconds: float | None):
 
 
 def _sumo_scenario(seconds: float | None):
-    from scenarios.sumo_suite import load_sumo_suite
+    from scenarios.sumo.suite import load_sumo_suite
 
     (scenario,) = [s for s in load_sumo_suite() if s.title == SUMO_RECORD]
     return scenario if seconds is None else replace(scenario, duration=min(scenario.duration, seconds))
@@ -119,12 +119,12 @@ def fingerprint_run(kind: str, index: int, controller: str, seconds: float | Non
     """The fingerprint of one run: scenario ``index`` of the default suite then the bench scenario
     (``kind == "project"``), or the SUMO record (``kind == "sumo"``), under ``controller``:
     ``{"scenario", "controller", "simulator", "steps", "sha256", "metrics"}``."""
+    from scenarios.campaign import limit_threads
     from scenarios.controllers import ControllerSpec, build_controller
     from scenarios.default_model import default_model_path
-    from scenarios.evaluate import _limit_threads
     from scenarios.simulator import run_scenario
 
-    _limit_threads()
+    limit_threads()
     if kind == "sumo":
         from scenarios.sumo import run_sumo_scenario
 
@@ -159,7 +159,7 @@ def _one(job: tuple[str, int, str, float | None]) -> dict[str, Any]:
 def evaluation_record(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """What the evaluation computes from the project runs' metrics: the fields relative to ``cth``
     (kinetic-energy correction included) per run and the summary by controller, timings aside."""
-    from scenarios.evaluate import summarise
+    from scenarios.campaign import summarise
     from scenarios.metrics import add_baseline_fields
     from vehicle_models.truck import TruckParams
 

@@ -29,9 +29,6 @@ from scenarios.sim import (
     traffic_overlaps,
 )
 
-# the name scenarios.stress used before traffic_overlaps was public (kept until its import moves)
-_traffic_overlaps = traffic_overlaps
-
 __all__ = [
     "CONTROLLER_FAULTS",
     "INJECTED_FAILURE",

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_sim_support import ConstantController
 
-from scenarios.evaluate import summarise
+from scenarios.campaign import summarise
 from scenarios.metrics import (
     add_baseline_fields,
     comfort_metrics,
