@@ -155,7 +155,8 @@ def test_speed_never_negative_and_lateral_bounded(v0, codes):
 def test_lane_change_progress_is_the_bisection_of_the_quintic_bit_for_bit():
     """infer_lane_change's compiled bisection gives the numbers of 40 vectorised halvings on
     quintic_profile (the form it replaced)."""
-    from vehicle_models.maneuvers import _quintic_progress, quintic_profile
+    from vehicle_models.maneuvers.laws import quintic_profile
+    from vehicle_models.maneuvers.laws import quintic_progress as _quintic_progress
 
     frac = np.concatenate([np.random.default_rng(3).uniform(0.0, 1.0, 500), [0.0, 1.0, 0.5, 1e-12]])
     lo, hi = np.zeros_like(frac), np.ones_like(frac)

@@ -1,206 +1,37 @@
-"""The seed's five parametrised maneuver models D_j(s_start, t), vectorised.
-
-Maneuvers: ``accelerate``, ``decelerate``, ``left`` (lane change), ``right`` (lane change) and
-``keep`` ("no action"). Each is a model of how a vehicle moves once it has chosen the maneuver:
-
-Longitudinal — the seed's car-following law toward the vehicle it will follow (for a lane change, the
-leader in the target lane)::
-
-    d_ref = c1 + c2·v                               desired bumper-to-bumper gap, m
-    d_err = d_ra − d_ref                            d_ra: actual gap to the leader, m
-    a_cf  = c_d·d_err + c_p·(v_b − v_m)             v_b: leader speed, v_m: own speed, m/s²
-
-combined with a free-road term that holds the speed the vehicle had when it chose the maneuver,
-``a_free = k_v·(v_des − v)``, as ``a_base = min(a_cf, a_free)`` when a leader is within the interaction
-range and ``a_free`` otherwise (the seed's law alone would accelerate without bound toward a distant
-leader; taking the minimum is the usual free-road/interaction split of IDM-type models).
-``accelerate`` and ``decelerate`` shift this reference by ``± accel_shift`` / ``decel_shift``; every
-result is clipped to the comfort limits ``[−max_decel, max_accel]``.
-
-Lateral — a lane change moves the centre from its current lateral position to the target lane's centre
-with the quintic ``y = y0 + (y1 − y0)·(10τ³ − 15τ⁴ + 6τ⁵)``, ``τ = (t − t_start)/T_lc`` (minimum jerk;
-fits discretionary lane changes, REFERENCES), so it ends on the centre line with zero lateral speed
-and acceleration. ``T_lc`` defaults to 4.5 s (reported means are 4.6 s and 6.3 s). A lane change to a
-lane the road does not have is *not* prevented here: the vehicle leaves the road and the level-k reward
-punishes it, as the seed's road-rule term intends.
+"""The vectorised rollout of the maneuver models: many candidate policies simulated in one call.
 
 Policies are decision sequences: row ``c`` of ``decisions`` gives one maneuver per decision interval.
 A lane-change decision starts a lane change at the beginning of its interval unless one is already
-in progress (then it is ignored); accelerate/decelerate apply while their interval lasts.
+in progress (then it is ignored, or with ``ManeuverParams.chain_lane_changes`` extended by a lane);
+accelerate/decelerate apply while their interval lasts. The longitudinal law is the car-following
+law of :mod:`vehicle_models.maneuvers.laws` with the free-road term, shifted by ``± accel_shift`` /
+``decel_shift`` and clipped to the comfort limits ``[−max_decel, max_accel]``; the lateral motion is
+the quintic lane-change profile.
 
 :func:`rollout` simulates many candidates × ``n_steps`` steps of ``dt`` in one call, vectorised over
 candidates; the vehicles they react to are either fixed tracks (the others' predicted trajectories) or
 the candidates themselves (``joint=True``: every vehicle reacts to the others as they move).
+:func:`rollout_kernel` is its compiled inner loop, public for compiled callers: numba code (the
+level-k game) calls it inside its own compiled loop with preallocated arrays, avoiding Python
+overhead per call; outputs are written in place.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from vehicle_models.config import require
+import vehicle_models.maneuvers.lane_change as lane_change_module
+import vehicle_models.maneuvers.laws as laws_module
+from vehicle_models.compiled import jit
+from vehicle_models.maneuvers.lane_change import LaneChangeState, chain_lane_change
+from vehicle_models.maneuvers.laws import car_following_accel_jit, lane_change_vy_jit, lane_change_y_jit
+from vehicle_models.maneuvers.params import CarFollowingParams, ManeuverParams
 from vehicle_models.scene import Road
 
-try:  # numba compiles the rollout kernel; without it the same code runs as (slow) Python
-    from numba import njit as _njit
-
-    def _jit(fn):
-        # NumPy's floating-point error model: a division by zero gives inf/NaN instead of raising, so
-        # the loops carry no zero checks (the same numbers otherwise; callers check the outputs)
-        return _njit(cache=True, nogil=True, error_model="numpy")(fn)
-except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
-
-    def _jit(fn):
-        return fn
-
-
-__all__ = [
-    "MANEUVER_LABELS",
-    "CarFollowingParams",
-    "LaneChangeState",
-    "Maneuver",
-    "ManeuverParams",
-    "OtherTracks",
-    "RolloutResult",
-    "car_following_acceleration",
-    "desired_gap",
-    "infer_lane_change",
-    "quintic_profile",
-    "rollout",
-    "rollout_kernel",
-]
-
-
-class Maneuver(IntEnum):
-    """The seed's action set. Integer codes are used in decision arrays."""
-
-    KEEP = 0
-    ACCELERATE = 1
-    DECELERATE = 2
-    LEFT = 3
-    RIGHT = 4
-
-    @property
-    def label(self) -> str:
-        return MANEUVER_LABELS[self]
-
-    @classmethod
-    def from_label(cls, label: str) -> Maneuver:
-        try:
-            return cls(MANEUVER_LABELS.index(label))
-        except ValueError:
-            raise ValueError(f"unknown maneuver {label!r}; one of {', '.join(MANEUVER_LABELS)}") from None
-
-
-MANEUVER_LABELS: tuple[str, ...] = ("keep", "accelerate", "decelerate", "left", "right")
-
-
-@dataclass(frozen=True)
-class CarFollowingParams:
-    """Parameters of the seed's car-following law and the comfort limits of a human driver.
-
-    Defaults: ``c1, c2, c_d, c_p`` are the project's calibration on the NGSIM I-80 leader/follower
-    pairs (``../shared/data/ngsim_i80_pairs``, 121 pairs, congested 4:00–4:15 pm traffic): ``levelk-acc
-    calibrate --pairs pairs.csv`` (split 85 training / 36 held-back pairs, seed 0) fitted them by
-    simulating each follower against its recorded leader; spacing RMSE on the held-back pairs 5.03 m
-    (whole 30–74 s pairs) against 5.47 m for the literature start values (2.0, 1.2, 0.1, 0.5) and
-    107.5 m for a constant-speed follower. Over 5 s windows of the held-back pairs (the prediction
-    horizon) these values give 2.03 m, the start values 1.88 m, constant speed 3.85 m; a fit on 5 s
-    windows (``--fit-window 5``: c2 = 1.37, c_d = 0.056, c_p = 0.50) gives 1.62 m there but 5.18 m on
-    whole pairs (docs/prediction_eval.md). ``c1`` sits at its lower bound of 1 m (a driver never aims
-    to touch the leader). The other fields are typical literature values.
-    """
-
-    c1: float = 1.0  # m, standstill gap (calibrated, at its 1 m bound)
-    c2: float = 1.49  # s, time-gap term of d_ref (calibrated)
-    c_d: float = 0.157  # 1/s², gain on the gap error (calibrated)
-    c_p: float = 0.575  # 1/s, gain on the speed difference (calibrated)
-    k_v: float = 0.3  # 1/s, free-road speed-keeping gain
-    interaction_range: float = 120.0  # m, leaders farther than this are ignored
-    max_accel: float = 2.0  # m/s², comfort acceleration limit
-    max_decel: float = 4.0  # m/s², comfort deceleration limit (positive)
-
-    def __post_init__(self) -> None:
-        for name in ("c2", "c_d", "c_p", "interaction_range", "max_accel", "max_decel"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0, "CarFollowingParams", name, f"positive, got {value}")
-        for name in ("c1", "k_v"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value >= 0, "CarFollowingParams", name, f"≥ 0, got {value}")
-
-
-@dataclass(frozen=True)
-class ManeuverParams:
-    """Parameters of the maneuver models on top of car following.
-
-    ``accel_memory`` (s): a rollout starts from the vehicle's *measured* acceleration ``a_meas`` and
-    relaxes toward the model's: ``a(t) = w(t)·a_meas + (1 − w(t))·a_model(t)``, ``w(t) = e^(−t/τ)``,
-    before the accelerate/decelerate shift and the comfort clip. A driver braking now keeps braking
-    for a while instead of jumping to the model's acceleration (the model does not see why it brakes:
-    a leader beyond the sensors, a red light, a merge). 0 ignores ``a_meas``. The default, 2 s, was
-    chosen with the level-k predictor on the training splits of the real data (I-80 minutes 0–7,
-    US-101 maps 1, 2, 5–9; docs/study.md): mean of balanced accuracy and macro-F1, I-80 / US-101,
-    0.350 / 0.340 (τ = 0; without lane_end_lookahead), 0.389 / 0.358 (1 s), 0.402 / 0.382 (2 s),
-    0.412 / 0.377 (3 s) with the observed desired speed (3 s is not better on both roads). It applies
-    only where the caller
-    passes the measured acceleration (:func:`rollout`'s ``initial_acceleration``; the level-k game
-    does), so rollouts that do not know it are unchanged.
-
-    ``chain_lane_changes``: a left (right) decision while a left (right) lane change is in progress
-    extends it by one more lane — a double lane change — instead of being ignored. The profile is
-    re-timed so that the lateral position and speed stay continuous: the quintic from the original
-    start toward the new target, at the progress ``τ'`` where it has the current position and with the
-    duration that gives the current lateral speed (bounded to ``[1, 2]×`` the one-lane duration).
-    """
-
-    lane_change_duration: float = 4.5  # s
-    accel_shift: float = 1.0  # m/s², added to the reference by `accelerate`
-    decel_shift: float = 1.0  # m/s², subtracted by `decelerate`
-    accel_memory: float = 2.0  # s, time constant of the measured initial acceleration (0: not used)
-    chain_lane_changes: bool = False  # a same-direction lane change during one extends it by a lane
-
-    def __post_init__(self) -> None:
-        for name in ("lane_change_duration", "accel_shift", "decel_shift"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0, "ManeuverParams", name, f"positive, got {value}")
-        require(
-            math.isfinite(self.accel_memory) and 0 <= self.accel_memory <= 30,
-            "ManeuverParams",
-            "accel_memory",
-            f"in [0, 30] s, got {self.accel_memory}",
-        )
-
-    def accel_blend(self, dt: float) -> tuple[float, float]:
-        """``(w0, decay)`` of the initial-acceleration blend for a rollout step ``dt`` (s): the weight of
-        the measured acceleration is ``w0·decay^k`` at step ``k`` (``w0 = 0``: not used)."""
-        if self.accel_memory <= 0:
-            return 0.0, 0.0
-        return 1.0, math.exp(-dt / self.accel_memory)
-
-
-def desired_gap(v: ArrayLike, params: CarFollowingParams):
-    """The seed's reference gap ``d_ref = c1 + c2·v`` (m) at speed ``v`` (m/s)."""
-    return params.c1 + params.c2 * np.asarray(v, dtype=float)
-
-
-def car_following_acceleration(gap: ArrayLike, v: ArrayLike, v_leader: ArrayLike, params: CarFollowingParams):
-    """The seed's law ``a_ref = c_d·(d_ra − d_ref) + c_p·(v_b − v_m)`` (m/s², unclipped)."""
-    gap = np.asarray(gap, dtype=float)
-    v = np.asarray(v, dtype=float)
-    return params.c_d * (gap - desired_gap(v, params)) + params.c_p * (np.asarray(v_leader, dtype=float) - v)
-
-
-def quintic_profile(tau: ArrayLike):
-    """Minimum-jerk profile ``s(τ) = 10τ³ − 15τ⁴ + 6τ⁵`` and its derivative ``ds/dτ``, τ clipped to [0, 1]."""
-    tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
-    t2 = tau * tau
-    s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
-    ds = 30.0 * t2 * (1.0 - tau) ** 2
-    return s, ds
+__all__ = ["OtherTracks", "RolloutResult", "rollout", "rollout_kernel"]
 
 
 @dataclass(frozen=True)
@@ -219,110 +50,6 @@ class OtherTracks:
     @property
     def n(self) -> int:
         return self.x.shape[0]
-
-
-@dataclass(frozen=True)
-class LaneChangeState:
-    """Lane changes already in progress at the start of a rollout (all arrays ``(C,)``).
-
-    ``tau0`` is the progress of the quintic profile in ``[0, 1)`` (NaN: no lane change in progress),
-    ``y_from``/``y_to`` the lateral centre the change started from and the one it ends on (m). A
-    candidate with a lane change in progress continues it (lane-change decisions are ignored until it
-    ends), following the leader in the target lane, exactly as if it had started it itself.
-    """
-
-    tau0: np.ndarray
-    y_from: np.ndarray
-    y_to: np.ndarray
-
-    @classmethod
-    def none(cls, n: int) -> LaneChangeState:
-        """No lane change in progress for ``n`` candidates."""
-        nan = np.full(n, np.nan)
-        return cls(tau0=nan, y_from=nan.copy(), y_to=nan.copy())
-
-    def take(self, index: ArrayLike) -> LaneChangeState:
-        """The state of candidates ``index`` (e.g. one row per candidate policy of each vehicle)."""
-        idx = np.asarray(index, dtype=int)
-        return LaneChangeState(tau0=self.tau0[idx], y_from=self.y_from[idx], y_to=self.y_to[idx])
-
-
-def infer_lane_change(
-    y: ArrayLike, vy: ArrayLike, road: Road, min_lateral_speed: float = 0.25
-) -> LaneChangeState:
-    """Infer lane changes in progress from measured lateral position ``y`` (m) and speed ``vy`` (m/s).
-
-    A vehicle moving sideways faster than ``min_lateral_speed`` (m/s) is taken to be on the quintic
-    profile between the lane centre behind it (in the direction of motion) and the next one, provided
-    that next lane exists; its progress ``τ0`` solves ``s(τ0) = (y − y_from)/(y_to − y_from)``. The
-    measured ``vy`` only decides whether and which way it is moving: positions are more reliable than
-    differentiated speeds. A vehicle drifting toward the road edge is not changing lanes.
-    """
-    require(math.isfinite(min_lateral_speed) and min_lateral_speed > 0, "infer_lane_change",
-            "min_lateral_speed", "positive")  # fmt: skip
-    y = np.atleast_1d(np.asarray(y, dtype=float))
-    vy = np.broadcast_to(np.asarray(vy, dtype=float), y.shape)
-    out = np.empty((3, *y.shape))
-    lane_change_kernel(
-        np.ascontiguousarray(y).reshape(-1), np.ascontiguousarray(vy).reshape(-1), float(road.lane_width),
-        int(road.n_lanes), float(min_lateral_speed), out.reshape(3, -1),
-    )  # fmt: skip
-    return LaneChangeState(tau0=out[0], y_from=out[1], y_to=out[2])
-
-
-@_jit
-def _quintic_progress(frac):  # pragma: no cover - compiled
-    """``τ`` with ``s(τ) = frac`` (:func:`quintic_profile`'s ``s``, the same arithmetic) by bisection on
-    the monotone quintic, 40 halvings (2^-40 in τ)."""
-    lo = 0.0
-    hi = 1.0
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)  # in [0, 1]: quintic_profile's clip leaves it as it is
-        t2 = mid * mid
-        if t2 * mid * (10.0 - 15.0 * mid + 6.0 * t2) < frac:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
-
-
-@_jit
-def lane_change_kernel(y, vy, w, n_lanes, min_lateral_speed, out):  # pragma: no cover - compiled
-    """:func:`infer_lane_change` on 1-D ``y``, ``vy`` into ``out`` (3, n): ``τ0``, ``y_from``, ``y_to``
-    (NaN where no lane change is in progress), element by element with the same arithmetic."""
-    nan = np.nan
-    for i in range(y.size):
-        out[0, i] = nan
-        out[1, i] = nan
-        out[2, i] = nan
-        yi = y[i]
-        left = vy[i] > min_lateral_speed
-        right = vy[i] < -min_lateral_speed
-        if not (left or right):
-            continue
-        below = np.floor(yi / w - 0.5)  # index of the lane centre at or below y
-        centre = (below + 0.5) * w
-        # numpy.isclose(y, centre, atol=1e-9): |y − c| ≤ atol + rtol·|c|, rtol = 1e-5
-        at_centre = abs(yi - centre) <= 1e-9 + 1e-5 * abs(centre)
-        # moving left: from the centre at/below y to the next one; moving right: from the centre above
-        # (or y itself when exactly on a centre) to the one below
-        if left:
-            from_idx = below
-        elif at_centre:
-            from_idx = below
-        else:
-            from_idx = below + 1.0
-        to_idx = from_idx + 1.0 if left else from_idx - 1.0
-        if not ((to_idx >= 0) and (to_idx < n_lanes) and (from_idx >= -1)):
-            continue
-        y_from = (from_idx + 0.5) * w
-        y_to = (to_idx + 0.5) * w
-        frac = min(max((yi - y_from) / (y_to - y_from), 0.0), 1.0)
-        tau0 = _quintic_progress(frac)
-        if tau0 < 1.0 - 1e-9:
-            out[0, i] = tau0
-            out[1, i] = y_from
-            out[2, i] = y_to
 
 
 @dataclass(frozen=True)
@@ -463,7 +190,7 @@ def rollout(
     if not np.isfinite(a_init).all():
         raise ValueError("rollout: initial_acceleration must be finite")
     a_w0, a_decay = mp.accel_blend(float(dt)) if initial_acceleration is not None else (0.0, 0.0)
-    _rollout_kernel(
+    rollout_kernel(
         x,
         y,
         v,
@@ -508,46 +235,8 @@ def rollout(
     return RolloutResult(t=np.arange(n_steps + 1) * dt, x=xs, y=ys, v=vs, a=acc, vy=vys, lane=lanes)
 
 
-@_jit
-def _chain(t, t0, y0, y1, T, extra, t_lc):  # pragma: no cover - compiled
-    """Re-time a lane change in progress (quintic from ``y0`` to ``y1`` started at ``t0``, lasting
-    ``T``) at time ``t`` so that it ends ``extra`` m farther, with continuous position and lateral
-    speed (see :class:`ManeuverParams`). Returns the new ``(t0, y1, T)``."""
-    tau = (t - t0) / T
-    if tau < 0.0:
-        tau = 0.0
-    elif tau > 1.0:
-        tau = 1.0
-    t2 = tau * tau
-    span = y1 - y0
-    y_now = y0 + span * t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
-    vy_now = span * 30.0 * t2 * (1.0 - tau) ** 2 / T
-    new_span = span + extra
-    frac = (y_now - y0) / new_span  # in [0, 1): the new target is farther in the same direction
-    lo = 0.0
-    hi = 1.0
-    for _ in range(40):  # bisection on the monotone quintic
-        mid = 0.5 * (lo + hi)
-        m2 = mid * mid
-        if m2 * mid * (10.0 - 15.0 * mid + 6.0 * m2) < frac:
-            lo = mid
-        else:
-            hi = mid
-    tau_n = 0.5 * (lo + hi)
-    ds = 30.0 * tau_n * tau_n * (1.0 - tau_n) ** 2
-    T_new = 2.0 * t_lc
-    if abs(vy_now) > 1e-9:
-        T_new = new_span * ds / vy_now
-    # bounds: a two-lane change takes between one and two one-lane durations
-    if T_new < t_lc:
-        T_new = t_lc
-    elif T_new > 2.0 * t_lc:
-        T_new = 2.0 * t_lc
-    return t - tau_n * T_new, y1 + extra, T_new
-
-
-@_jit
-def _rollout_kernel(
+@jit(depends=(laws_module, lane_change_module))
+def rollout_kernel(
     x0,
     y0,
     v0,
@@ -626,6 +315,7 @@ def _rollout_kernel(
             lc_y0[c] = lc_from[c]
             lc_y1[c] = lc_to[c]
             ref_lane[c] = int(np.floor(lc_to[c] / width))
+            # ``30·τ·τ·(1 − τ)²/T``: rounds differently from lane_change_vy, kept as it is
             vys[c, 0] = (lc_to[c] - lc_from[c]) * 30.0 * tau0 * tau0 * (1.0 - tau0) ** 2 / t_lc
     n_o = o_x.shape[0]
     n_dec = dec.shape[1]
@@ -725,8 +415,9 @@ def _rollout_kernel(
                             ref_lane[c] = target
                         elif chain and (code == 3) == (lc_y1[c] > lc_y0[c]):
                             d = 1 if code == 3 else -1
-                            lc_t0[c], lc_y1[c], lc_T[c] = _chain(t, lc_t0[c], lc_y0[c], lc_y1[c], lc_T[c],
-                                                                 d * width, t_lc)  # fmt: skip
+                            lc_t0[c], lc_y1[c], lc_T[c] = chain_lane_change(
+                                t, lc_t0[c], lc_y0[c], lc_y1[c], lc_T[c], d * width, t_lc
+                            )
                             ref_lane[c] += d
                     if not changing[c]:
                         ref_lane[c] = cur_lane
@@ -755,7 +446,7 @@ def _rollout_kernel(
                                     v_lead = vs[j, k]
                     a = k_v * (v_des[c] - vc)
                     if gap < rng:
-                        a_cf = c_d * (gap - (c1 + c2 * vc)) + c_p * (v_lead - vc)
+                        a_cf = car_following_accel_jit(gap, vc, v_lead, c1, c2, c_d, c_p)
                         if a_cf < a:
                             a = a_cf
                     if a_w0 > 0.0:
@@ -782,10 +473,8 @@ def _rollout_kernel(
                         if tau >= 1.0:
                             tau = 1.0
                             changing[c] = False
-                        t2 = tau * tau
-                        one_m = 1.0 - tau
-                        y_new = lc_y0[c] + (lc_y1[c] - lc_y0[c]) * t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
-                        vy_new = (lc_y1[c] - lc_y0[c]) * 30.0 * t2 * one_m * one_m * inv_T
+                        y_new = lane_change_y_jit(lc_y0[c], lc_y1[c], tau)
+                        vy_new = lane_change_vy_jit(lc_y0[c], lc_y1[c], tau, inv_T)
                     vys[c, k + 1] = vy_new
                     ys[c, k + 1] = y_new
                     # y changes only during a lane change: skip the division otherwise (same result)
@@ -794,7 +483,7 @@ def _rollout_kernel(
         acc[c, n_steps] = acc[c, n_steps - 1]
 
 
-@_jit
+@jit(depends=(laws_module, lane_change_module))
 def _independent(
     order, n_first, start, parent, dec, dec_of_step, starts, o_x, o_lane, o_v, o_len, excl, v_des,
     c1, c2, c_d, c_p, k_v, rng, a_max, b_max, acc_shift, dec_shift, width, dt, inv_dt, inv_t_lc,
@@ -803,7 +492,7 @@ def _independent(
 ):  # fmt: skip  # pragma: no cover - compiled
     """The non-joint rollout: candidate by candidate, the state carried in local variables.
 
-    The arithmetic is that of the joint loop in :func:`_rollout_kernel` term by term (the tests check
+    The arithmetic is that of the joint loop in :func:`rollout_kernel` term by term (the tests check
     the two paths agree); candidates that share a prefix copy it from their parent (simulated first).
     """
     n_c = xs.shape[0]
@@ -849,7 +538,7 @@ def _independent(
                     rl = target
                 elif chain and (code == 3) == (y1 > y0):
                     d = 1 if code == 3 else -1
-                    t0, y1, T = _chain(t, t0, y0, y1, T, d * width, t_lc)
+                    t0, y1, T = chain_lane_change(t, t0, y0, y1, T, d * width, t_lc)
                     inv_T = 1.0 / T
                     rl += d
             if not ch:
@@ -867,7 +556,7 @@ def _independent(
                         v_lead = o_v[m, k]
             a = k_v * (vd - vc)
             if gap < rng:
-                a_cf = c_d * (gap - (c1 + c2 * vc)) + c_p * (v_lead - vc)
+                a_cf = car_following_accel_jit(gap, vc, v_lead, c1, c2, c_d, c_p)
                 if a_cf < a:
                     a = a_cf
             if blend:
@@ -893,10 +582,8 @@ def _independent(
                 if tau >= 1.0:
                     tau = 1.0
                     ch = False
-                t2 = tau * tau
-                one_m = 1.0 - tau
-                y_new = y0 + (y1 - y0) * t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
-                vy_new = (y1 - y0) * 30.0 * t2 * one_m * one_m * inv_T
+                y_new = lane_change_y_jit(y0, y1, tau)
+                vy_new = lane_change_vy_jit(y0, y1, tau, inv_T)
             if y_new != yc:
                 cur_lane = int(np.floor(y_new / width))
             yc = y_new
@@ -905,9 +592,3 @@ def _independent(
             ys[c, k + 1] = yc
             vys[c, k + 1] = vy_new
             lanes[c, k + 1] = cur_lane
-
-
-# Public name for compiled callers: numba code (the level-k game) calls the kernel inside its own
-# compiled loop with preallocated arrays, avoiding Python overhead per call. Argument order and
-# shapes are those of ``_rollout_kernel`` above; outputs are written in place.
-rollout_kernel = _rollout_kernel

@@ -1,0 +1,91 @@
+"""The one place the project imports numba: compiled kernels, and plain Python without numba.
+
+numba is a dependency; the fallback only keeps a broken install usable (the same code then runs as
+slow Python, with the same numbers). Kernels are decorated with :func:`njit`, which takes numba's own
+options, or with :func:`jit`, the options of the project's array kernels.
+
+numba caches a compiled function keyed on its *own* source file only: a cached kernel that calls a
+compiled helper defined in another module keeps running the helper's old code after that module
+changes. :func:`jit`'s ``depends`` (and :func:`source_tag` for callers that build their names
+themselves) name the kernel after a hash of those modules' sources, so that each version of them gets
+its own cache entry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+try:
+    from numba import njit as numba_njit
+except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
+    numba_njit = None
+
+__all__ = ["HAVE_NUMBA", "jit", "njit", "source_files", "source_tag"]
+
+HAVE_NUMBA: bool = numba_njit is not None
+"""Whether numba is installed (kernels are compiled); without it they run as plain Python."""
+
+
+def njit(*args, **kwargs):
+    """``numba.njit`` with its options (``@njit`` or ``@njit(cache=True, ...)``); without numba a
+    decorator that returns the function unchanged (both forms)."""
+    if numba_njit is not None:
+        return numba_njit(*args, **kwargs)
+    if args and callable(args[0]):
+        return args[0]
+
+    def wrap(fn):
+        return fn
+
+    return wrap
+
+
+def source_files(*modules: ModuleType) -> list[Path]:
+    """The source files of ``modules``: a module's file, or every ``.py`` file of a package (sorted)."""
+    files: list[Path] = []
+    for module in modules:
+        path = Path(module.__file__) if getattr(module, "__file__", None) else None
+        if path is None:  # pragma: no cover - project modules always have a file
+            continue
+        if path.name == "__init__.py":
+            files.extend(sorted(path.parent.rglob("*.py")))
+        else:
+            files.append(path)
+    return files
+
+
+def source_tag(*modules: ModuleType) -> str:
+    """A 12-hex-digit hash of the sources of ``modules`` (see :func:`source_files`): a name suffix that
+    changes whenever compiled code those modules hold changes."""
+    h = hashlib.sha1()
+    for path in source_files(*modules):
+        try:
+            h.update(path.read_bytes())
+        except OSError:  # pragma: no cover - sources always ship with the package
+            h.update(str(path).encode())
+    return h.hexdigest()[:12]
+
+
+def jit(fn: Callable | None = None, *, depends: tuple[ModuleType, ...] = ()):
+    """Compile ``fn`` as the project's array kernels are: ``njit(cache=True, nogil=True,
+    error_model="numpy")``.
+
+    NumPy's floating-point error model: a division by zero gives inf/NaN instead of raising, so the
+    loops carry no zero checks (the same numbers otherwise; callers check the outputs).
+
+    ``depends``: modules whose compiled helpers ``fn`` calls; the kernel is named after their
+    :func:`source_tag` so that a change there does not leave a stale cached kernel. Usable as
+    ``@jit``, ``@jit(depends=(mod,))`` or ``jit(fn)``.
+    """
+
+    def wrap(f):
+        if depends:
+            tag = source_tag(*depends)
+            f.__name__ = f"{f.__name__}_{tag}"
+            f.__qualname__ = f"{f.__qualname__}_{tag}"
+        return njit(cache=True, nogil=True, error_model="numpy")(f)
+
+    return wrap if fn is None else wrap(fn)
