@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from acc_mpc.riccati import njit
+from vehicle_models.compiled import njit
 from vehicle_models.roles import Hypothesis
 
 __all__ = ["HypothesisStack", "SlotSet", "build_slots", "resample_occupancy"]

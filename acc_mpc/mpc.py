@@ -41,10 +41,11 @@ import numpy as np
 
 from acc_mpc.config import MPCConfig
 from acc_mpc.constraints import HypothesisStack, SlotSet, build_slots
-from acc_mpc.ocp import NX, OCP, A, S, V, discretisation
+from acc_mpc.ocp import OCP, A, S, V, discretisation
 from acc_mpc.predictors import oracle_hypotheses, vehicles_in_ego_lane
 from acc_mpc.solvers import SolveResult, make_solver
 from vehicle_models.fuel import PowerFuelModel
+from vehicle_models.physics import stopping_point
 from vehicle_models.roles import Command, Hypothesis, Observation, Predictor
 
 __all__ = ["LongitudinalMPC", "Plan", "PlanRequest", "PredictiveMPC"]
@@ -343,7 +344,7 @@ class LongitudinalMPC:
         cfg = self.config
         lane = set(req.lane_vehicles)
         s1, v1 = states_rel[1:, S], np.maximum(states_rel[1:, V], 0.0)
-        ego_stop = s1 + cfg.safety_reaction_time * v1 + v1 * v1 / (2 * cfg.ego_safe_decel) + cfg.safety_margin
+        ego_stop = stopping_point(s1, v1, cfg.safety_reaction_time, cfg.ego_safe_decel, cfg.safety_margin)
         margin = math.inf
         for h, (vid, _, _) in enumerate(slots.used):
             if vid in lane:
@@ -680,6 +681,3 @@ def plan_request_from_state(
         lane_vehicles=tuple(lane_vehicles),
         lane_stop=lane_stop,
     )
-
-
-_ = NX  # re-exported index constants live in acc_mpc.ocp

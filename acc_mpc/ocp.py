@@ -105,8 +105,9 @@ import numpy as np
 from scipy.optimize import brentq
 
 from acc_mpc.config import MPCConfig
-from acc_mpc.riccati import njit
+from vehicle_models.compiled import njit
 from vehicle_models.fuel import PowerFuelModel
+from vehicle_models.physics import stopping_point
 from vehicle_models.units import GRAVITY
 
 __all__ = ["OCP", "discretisation", "make_grid"]
@@ -388,16 +389,12 @@ class OCP:
         tv = par["terminal_value"]
         last = ca.if_else(tv > 0, 1.0, 0.0)
         row(last * (v1 - par["v_terminal"]), tv, wr, last)
-        ego_stop = (
-            s1 + cfg.safety_reaction_time * v1 + v1 * v1 / (2.0 * cfg.ego_safe_decel) + cfg.safety_margin
-        )
+        ego_stop = stopping_point(s1, v1, cfg.safety_reaction_time, cfg.ego_safe_decel, cfg.safety_margin)
         # measured stopped-equivalent of the vehicles in the lane now, over the first steps: safe
         # whatever the prediction says (a predictor may expect a braking lead to accelerate)
         now = par["now_mask"]
         row(now * (par["stop_now"] - ego_stop), w["safety_now"], wr, ca.if_else(now > 0.5, 1.0, 0.0))
-        ego_stop = (
-            s1 + cfg.safety_reaction_time * v1 + v1 * v1 / (2.0 * cfg.ego_safe_decel) + cfg.safety_margin
-        )
+        ego_stop = stopping_point(s1, v1, cfg.safety_reaction_time, cfg.ego_safe_decel, cfg.safety_margin)
         for hh in range(ns):
             m = par["gap_mask"][hh]
             p_h = par["probability"][hh]

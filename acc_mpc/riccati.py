@@ -35,16 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; keep a broken install usable
-
-    def njit(*args, **kwargs):
-        def wrap(fn):
-            return fn
-
-        return wrap if not (args and callable(args[0])) else args[0]
-
+from vehicle_models.compiled import njit
 
 __all__ = ["STATUS", "solve_ocp_qp"]
 

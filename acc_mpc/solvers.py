@@ -1,6 +1,9 @@
 """Solvers for the MPC's NLP, all behind one small interface: ``solve(w0, lam0, p) → SolveResult``.
 
-* :class:`SqpOsqp` — the default. A sequential-quadratic-programming loop of our own: CasADi evaluates
+* :class:`SqpRiccati` — the default (``MPCConfig.solver = "sqp-riccati"``, see acc_mpc/config.py).
+  A sequential-quadratic-programming loop of our own: CasADi evaluates the stage function mapped
+  over the stages; the structured interior-point solver of :mod:`acc_mpc.riccati` solves each OCP-QP.
+* :class:`SqpOsqp` — the same kind of SQP loop on the whole problem: CasADi evaluates
   the QP data (objective gradient and Hessian, constraint values and Jacobian) in one generated
   function; OSQP solves each QP directly (matrices updated in place, primal and dual warm start). The
   Hessian is that of the objective only: with positive speed and acceleration weights it is positive
@@ -25,7 +28,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from acc_mpc.codegen import bind_buffer, compiled
-from acc_mpc.ocp import OCP
+from acc_mpc.ocp import OCP, discretisation
+from acc_mpc.riccati import STATUS as RICCATI_STATUS
+from acc_mpc.riccati import solve_ocp_qp
 
 __all__ = ["NlpsolSolver", "SolveResult", "SqpOsqp", "make_solver"]
 
@@ -558,9 +563,7 @@ class SqpRiccati:
     ) -> None:
         if ocp.smooth_fuel:
             raise ValueError("SqpRiccati needs MPCConfig.fuel_form='epigraph'")
-        from acc_mpc import riccati
-
-        self._qp = riccati.solve_ocp_qp
+        self._qp = solve_ocp_qp
         self.ocp = ocp
         self.max_iter = max_iter
         self.tol = tol
@@ -586,8 +589,6 @@ class SqpRiccati:
         self._sl = sl
         self._soft = ocp.rows.soft.copy()
         a_list, b_list = [], []
-        from acc_mpc.ocp import discretisation
-
         for h in ocp.steps:
             a_mat, b_vec = discretisation(float(h), ocp.tau)
             a_list.append(a_mat)
@@ -716,6 +717,4 @@ class SqpRiccati:
 
 
 def riccati_status(code: int) -> str:
-    from acc_mpc.riccati import STATUS
-
-    return STATUS.get(code, f"status {code}")
+    return RICCATI_STATUS.get(code, f"status {code}")

@@ -16,6 +16,7 @@ __all__ = [
     "kinetic_energy",
     "safe_following_distance",
     "stopped_equivalent_position",
+    "stopping_point",
     "time_gap",
     "time_to_collision",
 ]
@@ -33,6 +34,18 @@ def braking_distance(v: ArrayLike, decel: ArrayLike, reaction_time: ArrayLike = 
     if np.any(decel <= 0):
         raise ValueError("braking_distance: decel must be positive (m/s²)")
     return _out(v * np.asarray(reaction_time, dtype=float) + v * v / (2.0 * decel))
+
+
+def stopping_point(s, v, reaction_time, decel, margin):
+    """Where a vehicle at ``s`` (m) moving at ``v`` (m/s) has stopped, plus ``margin`` (m), if it keeps
+    its speed for ``reaction_time`` (s) and then brakes at ``decel`` (m/s², > 0):
+    ``s + t_r·v + v²/(2·decel) + margin``, summed left to right.
+
+    Plain arithmetic: floats, NumPy arrays and CasADi symbols alike (the MPC's safety rows and its
+    fallback's margin check); nothing is clipped or checked (``v`` is taken as it is, unlike
+    :func:`braking_distance`).
+    """
+    return s + reaction_time * v + v * v / (2.0 * decel) + margin
 
 
 def stopped_equivalent_position(x_lead: ArrayLike, v_lead: ArrayLike, decel: ArrayLike):

@@ -29,12 +29,19 @@ from vehicle_models.maneuvers.laws import (
     quintic_profile,
 )
 from vehicle_models.maneuvers.laws import quintic_progress as quintic_progress
-from vehicle_models.maneuvers.params import MANEUVER_LABELS, CarFollowingParams, Maneuver, ManeuverParams
+from vehicle_models.maneuvers.params import (
+    MANEUVER_LABELS,
+    CarFollowingParams,
+    KernelModelArgs,
+    Maneuver,
+    ManeuverParams,
+)
 from vehicle_models.maneuvers.rollout import OtherTracks, RolloutResult, rollout, rollout_kernel
 
 __all__ = [
     "MANEUVER_LABELS",
     "CarFollowingParams",
+    "KernelModelArgs",
     "LaneChangeState",
     "Maneuver",
     "ManeuverParams",

@@ -11,10 +11,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 from vehicle_models.config import require
 
-__all__ = ["MANEUVER_LABELS", "CarFollowingParams", "Maneuver", "ManeuverParams"]
+__all__ = ["MANEUVER_LABELS", "CarFollowingParams", "KernelModelArgs", "Maneuver", "ManeuverParams"]
 
 
 class Maneuver(IntEnum):
@@ -122,3 +123,42 @@ class ManeuverParams:
         if self.accel_memory <= 0:
             return 0.0, 0.0
         return 1.0, math.exp(-dt / self.accel_memory)
+
+
+class KernelModelArgs(NamedTuple):
+    """The model parameters of the compiled rollout, built in one place: the twelve consecutive
+    arguments ``c1 … width`` of :func:`~vehicle_models.maneuvers.rollout.rollout_kernel`, in its
+    order. Pass them as ``*KernelModelArgs.of(cf, mp, lane_width)``; the values are the parameter
+    objects' own (not converted)."""
+
+    c1: float  # m, standstill gap
+    c2: float  # s, time-gap term of d_ref
+    c_d: float  # 1/s², gain on the gap error
+    c_p: float  # 1/s, gain on the speed difference
+    k_v: float  # 1/s, free-road speed-keeping gain
+    interaction_range: float  # m
+    max_accel: float  # m/s²
+    max_decel: float  # m/s², positive
+    accel_shift: float  # m/s²
+    decel_shift: float  # m/s²
+    lane_change_duration: float  # s
+    lane_width: float  # m
+
+    @classmethod
+    def of(cls, cf: CarFollowingParams, mp: ManeuverParams, lane_width: float) -> KernelModelArgs:
+        """The arguments for car-following parameters ``cf``, maneuver parameters ``mp`` and a road's
+        ``lane_width`` (m)."""
+        return cls(
+            cf.c1,
+            cf.c2,
+            cf.c_d,
+            cf.c_p,
+            cf.k_v,
+            cf.interaction_range,
+            cf.max_accel,
+            cf.max_decel,
+            mp.accel_shift,
+            mp.decel_shift,
+            mp.lane_change_duration,
+            lane_width,
+        )

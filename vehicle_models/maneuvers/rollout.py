@@ -28,7 +28,7 @@ import vehicle_models.maneuvers.laws as laws_module
 from vehicle_models.compiled import jit
 from vehicle_models.maneuvers.lane_change import LaneChangeState, chain_lane_change
 from vehicle_models.maneuvers.laws import car_following_accel_jit, lane_change_vy_jit, lane_change_y_jit
-from vehicle_models.maneuvers.params import CarFollowingParams, ManeuverParams
+from vehicle_models.maneuvers.params import CarFollowingParams, KernelModelArgs, ManeuverParams
 from vehicle_models.scene import Road
 
 __all__ = ["OtherTracks", "RolloutResult", "rollout", "rollout_kernel"]
@@ -204,18 +204,7 @@ def rollout(
         o_len,
         excl,
         bool(joint),
-        cf.c1,
-        cf.c2,
-        cf.c_d,
-        cf.c_p,
-        cf.k_v,
-        cf.interaction_range,
-        cf.max_accel,
-        cf.max_decel,
-        mp.accel_shift,
-        mp.decel_shift,
-        mp.lane_change_duration,
-        road.lane_width,
+        *KernelModelArgs.of(cf, mp, road.lane_width),
         float(dt),
         int(n_steps),
         xs,
@@ -281,6 +270,9 @@ def rollout_kernel(
     chain,
 ):  # pragma: no cover - compiled
     """Compiled inner loop of :func:`rollout` (synchronous update of all candidates per step).
+
+    ``c1 … width``: the model parameters, :class:`~vehicle_models.maneuvers.params.KernelModelArgs`
+    (callers build them with ``*KernelModelArgs.of(cf, mp, lane_width)``).
 
     ``lc_tau0, lc_from, lc_to``: ``(C,)`` initial lane-change state (NaN ``lc_tau0`` = not changing;
     see :class:`LaneChangeState`).
