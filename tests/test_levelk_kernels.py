@@ -7,8 +7,9 @@ import types
 import numpy as np
 
 from prediction.levelk import LevelKConfig
-from prediction.levelk.kernels import dependency_tag, game_params
 from prediction.levelk.kernels import game as game_module
+from prediction.levelk.kernels import game_params
+from vehicle_models.compiled import dependency_tag
 from vehicle_models.scene import Road
 
 

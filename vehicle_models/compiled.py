@@ -14,6 +14,7 @@ its own cache entry.
 from __future__ import annotations
 
 import hashlib
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -23,7 +24,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
     numba_njit = None
 
-__all__ = ["HAVE_NUMBA", "jit", "njit", "source_files", "source_tag"]
+__all__ = ["HAVE_NUMBA", "dependency_tag", "jit", "njit", "source_files", "source_tag"]
 
 HAVE_NUMBA: bool = numba_njit is not None
 """Whether numba is installed (kernels are compiled); without it they run as plain Python."""
@@ -66,6 +67,39 @@ def source_tag(*modules: ModuleType) -> str:
             h.update(path.read_bytes())
         except OSError:  # pragma: no cover - sources always ship with the package
             h.update(str(path).encode())
+    return h.hexdigest()[:12]
+
+
+def _module_of(kernel) -> str:
+    return getattr(kernel, "py_func", kernel).__module__
+
+
+def dependency_tag(*kernels) -> str:
+    """12 hex digits hashing the source files of the modules that define ``kernels`` (the compiled
+    functions a caller uses from other modules) and, transitively, of every module whose compiled
+    functions those modules hold (a superset of what the kernels call: a spurious change only costs
+    a recompilation, a missed one would serve stale code). The modules are found from the kernels
+    themselves, so the tag follows a kernel that moves to another module; :func:`source_tag` is the
+    same for callers that name the modules."""
+    seen: list[str] = []
+    todo = [_module_of(k) for k in kernels]
+    while todo:
+        name = todo.pop(0)
+        if name in seen:
+            continue
+        seen.append(name)
+        for value in vars(sys.modules[name]).values():
+            inner = getattr(value, "py_func", None)  # a numba dispatcher
+            if inner is not None and getattr(inner, "__module__", name) != name:
+                todo.append(inner.__module__)
+    h = hashlib.sha1()
+    for name in sorted(seen):
+        module = sys.modules[name]
+        try:
+            with open(module.__file__, "rb") as fh:
+                h.update(fh.read())
+        except (OSError, TypeError):  # pragma: no cover - sources always ship with the package
+            h.update(module.__name__.encode())
     return h.hexdigest()[:12]
 
 

@@ -73,19 +73,9 @@ from enum import StrEnum
 
 import numpy as np
 
+from vehicle_models.compiled import njit
 from vehicle_models.config import require
 from vehicle_models.scene import Road
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-
-    def njit(*args, **kwargs):
-        def wrap(fn):
-            return fn
-
-        return wrap
-
 
 __all__ = [
     "DesiredSpeedConfig",

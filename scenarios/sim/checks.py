@@ -16,18 +16,10 @@ from vehicle_models.truck import TruckParams
 
 __all__ = ["HIT_KINDS", "check_bodies", "overlapping_pairs", "record_contact", "traffic_overlaps"]
 
-try:  # numba compiles the per-cycle geometry checks; without it the same code runs as Python
-    from numba import njit as _njit
-
-    def _jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-except ImportError:  # pragma: no cover - numba is a dependency
-
-    def _jit(fn):
-        return fn
+from vehicle_models.compiled import njit
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def _world_checks(
     tx, ty, tv, tlen, tw, ex, ey, elen, ewid, lane, lane_w, occ_min, leader_range
 ):  # pragma: no cover
@@ -67,7 +59,7 @@ def _world_checks(
     return best, v_lead, j_lead, hit, kind
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def _traffic_overlap_matrix(tx, ty, tlen, tw):  # pragma: no cover - compiled
     """``(n, n)`` bool, upper triangle: pairs of traffic vehicles whose bodies overlap."""
     n = tx.shape[0]

@@ -16,18 +16,10 @@ import numpy as np
 
 __all__ = ["idm", "step_kernel"]
 
-try:  # numba compiles the traffic step; without it the same code runs as (slow) Python
-    from numba import njit as _njit
-
-    def _jit(fn):
-        return _njit(cache=True, nogil=True)(fn)
-except ImportError:  # pragma: no cover - numba is a dependency; this keeps a broken install usable
-
-    def _jit(fn):
-        return fn
+from vehicle_models.compiled import njit
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def idm(v, gap, v_lead, v0, T, a_max, b_comf, s0, delta, b_max):  # pragma: no cover - compiled
     """IDM, the same formula as vehicle_models.drivers.idm_acceleration (m/s²)."""
     if v < 0.0:
@@ -45,7 +37,7 @@ def idm(v, gap, v_lead, v0, T, a_max, b_comf, s0, delta, b_max):  # pragma: no c
     return out if out > -b_max else -b_max
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def _leader(i_self, qx, lane, bx, bv, blen, occ):  # pragma: no cover - compiled
     """(gap m, leader speed m/s, body index) of the nearest body ahead of ``qx`` occupying ``lane``."""
     best = np.inf
@@ -62,7 +54,7 @@ def _leader(i_self, qx, lane, bx, bv, blen, occ):  # pragma: no cover - compiled
     return best, v_lead, jb
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def _follower(i_self, qx, lane, bx, occ):  # pragma: no cover - compiled
     """Body index of the nearest body at or behind ``qx`` occupying ``lane`` (−1 if none)."""
     best = -np.inf
@@ -76,7 +68,7 @@ def _follower(i_self, qx, lane, bx, occ):  # pragma: no cover - compiled
     return jb
 
 
-@_jit
+@njit(cache=True, nogil=True)
 def step_kernel(
     x, y, v, a, vy, length, width, kind, v0, T, amax, bcomf, s0, polite, mobil_on, lc_dur,
     lc_active, lc_t0, lc_y0, lc_y1, lc_T, lc_target, last_lc, brake_until, brake_decel, maneuver, next_mobil,

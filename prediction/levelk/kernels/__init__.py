@@ -5,16 +5,16 @@
   responses) and :func:`~prediction.levelk.kernels.game.game_params`, the one place its parameter
   arrays are packed;
 * :mod:`~prediction.levelk.kernels.targets` — eqs. 3–4, hypotheses and maneuver sequences of targets;
-* :mod:`~prediction.levelk.kernels.tag` — the cache-safety tag naming kernels that call other modules.
+
+Kernels that call compiled code of other modules are named after
+:func:`vehicle_models.compiled.dependency_tag`, so numba's cache cannot serve a stale one.
 """
 
 from prediction.levelk.kernels.game import game_kernel, game_params
 from prediction.levelk.kernels.setup import setup_kernel
-from prediction.levelk.kernels.tag import dependency_tag
 from prediction.levelk.kernels.targets import sequence_kernel, targets_kernel
 
 __all__ = [
-    "dependency_tag",
     "game_kernel",
     "game_params",
     "sequence_kernel",

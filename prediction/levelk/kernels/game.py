@@ -9,20 +9,9 @@ import math
 import numpy as np
 
 from prediction.levelk.config import Aggregation, Labelling, LevelKConfig
-from prediction.levelk.kernels.tag import dependency_tag
 from prediction.levelk.reward import values_kernel
+from vehicle_models.compiled import dependency_tag, njit
 from vehicle_models.maneuvers import rollout_kernel
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-
-    def njit(*args, **kwargs):
-        def wrap(fn):
-            return fn
-
-        return wrap
-
 
 __all__ = ["REUSE_FIXED_POINT", "game_kernel", "game_params"]
 

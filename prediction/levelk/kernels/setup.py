@@ -5,19 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from prediction.levelk.kernels.tag import dependency_tag
+from vehicle_models.compiled import dependency_tag, njit
 from vehicle_models.maneuvers import lane_change_kernel
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-
-    def njit(*args, **kwargs):
-        def wrap(fn):
-            return fn
-
-        return wrap
-
 
 __all__ = ["setup_kernel"]
 

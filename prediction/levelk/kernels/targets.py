@@ -5,16 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency
-
-    def njit(*args, **kwargs):
-        def wrap(fn):
-            return fn
-
-        return wrap
-
+from vehicle_models.compiled import njit
 
 __all__ = ["sequence_kernel", "targets_kernel"]
 
