@@ -48,6 +48,7 @@ from prediction.guards import DataFormatError, check_file_size
 from vehicle_models._version import __version__
 from vehicle_models.drivers import IDMParams, idm_acceleration
 from vehicle_models.maneuvers import CarFollowingParams
+from vehicle_models.maneuvers.laws import car_following_accel
 
 __all__ = ["PairSet", "calibrate", "load_pairs", "simulate_spacing", "write_params_toml"]
 
@@ -252,7 +253,7 @@ def _rmse(sim: np.ndarray, pairs: PairSet) -> float:
 
 def seed_law(params: CarFollowingParams):
     def accel(gap, v, vl):
-        a = params.c_d * (gap - (params.c1 + params.c2 * v)) + params.c_p * (vl - v)
+        a = car_following_accel(gap, v, vl, params.c1, params.c2, params.c_d, params.c_p)
         return np.clip(a, -params.max_decel, params.max_accel)
 
     return accel

@@ -30,16 +30,25 @@ HAVE_NUMBA: bool = numba_njit is not None
 """Whether numba is installed (kernels are compiled); without it they run as plain Python."""
 
 
-def njit(*args, **kwargs):
+def njit(*args, depends: tuple[ModuleType, ...] = (), **kwargs):
     """``numba.njit`` with its options (``@njit`` or ``@njit(cache=True, ...)``); without numba a
-    decorator that returns the function unchanged (both forms)."""
-    if numba_njit is not None:
-        return numba_njit(*args, **kwargs)
+    decorator that returns the function unchanged (both forms). ``depends``: modules whose compiled
+    helpers the function calls; it is then named after their :func:`source_tag` (see :func:`jit`)."""
+
+    def tagged(fn):
+        if depends:
+            tag = source_tag(*depends)
+            fn.__name__ = f"{fn.__name__}_{tag}"
+            fn.__qualname__ = f"{fn.__qualname__}_{tag}"
+        return fn
+
     if args and callable(args[0]):
-        return args[0]
+        fn = tagged(args[0])
+        return numba_njit(fn, *args[1:], **kwargs) if numba_njit is not None else fn
 
     def wrap(fn):
-        return fn
+        fn = tagged(fn)
+        return numba_njit(*args, **kwargs)(fn) if numba_njit is not None else fn
 
     return wrap
 
@@ -116,10 +125,6 @@ def jit(fn: Callable | None = None, *, depends: tuple[ModuleType, ...] = ()):
     """
 
     def wrap(f):
-        if depends:
-            tag = source_tag(*depends)
-            f.__name__ = f"{f.__name__}_{tag}"
-            f.__qualname__ = f"{f.__qualname__}_{tag}"
-        return njit(cache=True, nogil=True, error_model="numpy")(f)
+        return njit(cache=True, nogil=True, error_model="numpy", depends=depends)(f)
 
     return wrap if fn is None else wrap(fn)

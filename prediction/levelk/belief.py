@@ -51,7 +51,13 @@ from enum import StrEnum
 import numpy as np
 
 from vehicle_models.config import require
-from vehicle_models.maneuvers import CarFollowingParams, ManeuverParams, OtherTracks, rollout_kernel
+from vehicle_models.maneuvers import (
+    CarFollowingParams,
+    KernelModelArgs,
+    ManeuverParams,
+    OtherTracks,
+    rollout_kernel,
+)
 from vehicle_models.scene import Road, Scene
 
 __all__ = [
@@ -416,11 +422,10 @@ class BeliefTracker:
         rollout_kernel(
             st[0], st[1], st[2], st[3], st[4], np.ascontiguousarray(decisions), steps_per_dec,
             np.ascontiguousarray(others.x), np.ascontiguousarray(others.lane), np.ascontiguousarray(others.v),
-            np.ascontiguousarray(others.length, dtype=float), exclude, False, cf.c1, cf.c2, cf.c_d, cf.c_p,
-            cf.k_v, cf.interaction_range, cf.max_accel, cf.max_decel, mp.accel_shift, mp.decel_shift,
-            mp.lane_change_duration, road.lane_width, float(self.dt), int(n_steps), out[0], out[1], out[2],
-            out[3], out[4], lanes, st[5], st[6], st[7], zeros, zeros, np.ascontiguousarray(st[8]), a_w0,
-            a_decay, bool(mp.chain_lane_changes),
+            np.ascontiguousarray(others.length, dtype=float), exclude, False,
+            *KernelModelArgs.of(cf, mp, road.lane_width), float(self.dt), int(n_steps), out[0], out[1],
+            out[2], out[3], out[4], lanes, st[5], st[6], st[7], zeros, zeros, np.ascontiguousarray(st[8]),
+            a_w0, a_decay, bool(mp.chain_lane_changes),
         )  # fmt: skip
         w = min(max((now - grid[-2]) / self.dt, 0.0), 1.0)
         sim = (1.0 - w) * out[:3, :, -2] + w * out[:3, :, -1]  # (3, n_c)

@@ -17,6 +17,8 @@ import numpy as np
 __all__ = ["idm", "step_kernel"]
 
 from vehicle_models.compiled import njit
+from vehicle_models.maneuvers import laws
+from vehicle_models.maneuvers.laws import car_following_accel_jit, quintic_ds_jit, quintic_s_jit
 
 
 @njit(cache=True, nogil=True)
@@ -68,7 +70,7 @@ def _follower(i_self, qx, lane, bx, occ):  # pragma: no cover - compiled
     return jb
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, depends=(laws,))
 def step_kernel(
     x, y, v, a, vy, length, width, kind, v0, T, amax, bcomf, s0, polite, mobil_on, lc_dur,
     lc_active, lc_t0, lc_y0, lc_y1, lc_T, lc_target, last_lc, brake_until, brake_decel, maneuver, next_mobil,
@@ -135,7 +137,7 @@ def step_kernel(
             g, vl, _ = _leader(i, x[i], ref, bx, bv, blen, occ)
             am = k_v * (v0[i] - v[i])
             if g < cf_range:
-                a_cf = c_d * (g - (c1 + c2 * v[i])) + c_p * (vl - v[i])
+                a_cf = car_following_accel_jit(g, v[i], vl, c1, c2, c_d, c_p)
                 if a_cf < am:
                     am = a_cf
             if maneuver[i] == 1:
@@ -241,9 +243,8 @@ def step_kernel(
             tau = (t + dt - lc_t0[i]) / lc_T[i]
             if tau >= 1.0:
                 tau = 1.0
-            t2 = tau * tau
-            s = t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2)
-            ds = 30.0 * t2 * (1.0 - tau) ** 2
+            s = quintic_s_jit(tau)
+            ds = quintic_ds_jit(tau)
             y[i] = lc_y0[i] + (lc_y1[i] - lc_y0[i]) * s
             vy[i] = (lc_y1[i] - lc_y0[i]) * ds / lc_T[i]
             if tau >= 1.0:
