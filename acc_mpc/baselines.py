@@ -29,7 +29,7 @@ a string of identical followers the gap-error transfer is
 over a grid of ``(k_p, k_v)`` subject to: closed loop stable, ``|Γ(jω)| ≤ 1`` at all frequencies
 (string stability; Γ(0) = 1), and a damping ratio of at least ``min_damping`` for the non-Padé
 poles. The defaults in :class:`CTHConfig` are the design's result for h = 1.8 s, τ = 0.4 s,
-θ = 0.1 s; tests/test_cth.py re-verifies them with python-control.
+θ = 0.1 s; tests/acc_mpc/test_cth.py re-verifies them with python-control.
 
 The factory
 -----------

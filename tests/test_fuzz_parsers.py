@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import tomli_w
-from _data_synth import ROAD, make_track, make_trackset
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.data_synth import ROAD, make_track, make_trackset
 
 from prediction.calibrate import PAIR_COLUMNS, load_pairs
 from prediction.data.commonroad import load_commonroad_xml

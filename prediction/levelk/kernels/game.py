@@ -64,7 +64,7 @@ FLOAT_PARAMS = (
  F_TEMPERATURE, F_SPEED_CHANGE, F_A_W0, F_A_DECAY) = range(len(FLOAT_PARAMS))  # fmt: skip
 
 # a level whose tracks are those of the level below is copied, not recomputed (the same numbers:
-# tests/test_levelk.py switches this off to compare)
+# tests/prediction/test_levelk.py switches this off to compare)
 REUSE_FIXED_POINT = True
 
 

@@ -16,7 +16,7 @@ def _setup_kernel_py(
     prune, cap, reach_left, reach_right, first_decision, decisions, intent, ego_row, steps_per_dec,
 ):  # pragma: no cover - compiled  # fmt: skip
     """The game's inputs from the scene's arrays, element by element with the arithmetic of the
-    NumPy form it replaced (tests/test_levelk.py checks it against that form).
+    NumPy form it replaced (tests/prediction/test_levelk.py checks it against that form).
 
     Returns ``veh`` (10, m): x, y, v, desired speed, length, width, the lane change in progress
     (τ0, y_from, y_to: :func:`~vehicle_models.maneuvers.infer_lane_change`) and the measured

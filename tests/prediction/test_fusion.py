@@ -9,10 +9,10 @@ import zipfile
 
 import numpy as np
 import pytest
-from _data_synth import make_trackset
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from support.data_synth import make_trackset
 
 from prediction.fusion import (
     FusedPredictor,

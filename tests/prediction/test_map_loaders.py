@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from _data_synth import DT, make_track
+from support.data_synth import DT, make_track
 
 from prediction.data.commonroad import CommonRoadOptions, load_commonroad_xml
 from prediction.data.ngsim import NgsimOptions, load_ngsim_csv, write_ngsim_csv

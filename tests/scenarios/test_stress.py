@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_sim_support import ConstantController, IDMTestController
+from support.sim_support import ConstantController, IDMTestController
 
 from scenarios.campaign import TIMING_FIELDS
 from scenarios.cli import main
@@ -431,7 +431,7 @@ def test_a_car_merging_beside_the_truck_is_not_survivable():
 def test_a_controller_that_fails_on_its_own_is_counted(tmp_path):
     """A controller bug (an exception in step) is caught by the simulator, which brakes in its place;
     the sweep counts those runs apart from injected faults so a bug cannot hide behind the fallback."""
-    from test_sim_support import BrokenController
+    from support.sim_support import BrokenController
 
     def factory(spec):
         ctrl = BrokenController() if spec.name == "mpc-cv" else IDMTestController()

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from test_sim_support import ConstantController
+from support.sim_support import ConstantController
 
 from scenarios.sim import Oracle, SimOptions, TrafficWorld, World, run_loop
 from scenarios.spec import EgoSpec, RoadSpec, Scenario, VehicleSpec
@@ -116,7 +116,7 @@ def test_a_world_of_ones_own_runs_through_the_one_loop():
 
 
 def test_the_oracle_of_a_world_of_ones_own_is_used():
-    from test_sim_support import OracleTestController
+    from support.sim_support import OracleTestController
 
     world = ConstantLeadWorld(x0=60.0, v=20.0)
     ctrl = OracleTestController()

@@ -6,7 +6,7 @@ import math
 from importlib import resources
 
 import pytest
-from test_sim_support import IDMTestController
+from support.sim_support import IDMTestController
 
 from scenarios.simulator import SimOptions, run_scenario
 from scenarios.spec import default_suite, load_scenarios, parse_scenarios, scenarios_to_toml, write_scenarios

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from _data_synth import DT, ROAD, make_trackset
+from support.data_synth import DT, ROAD, make_trackset
 
 from prediction.data.ngsim import write_ngsim_csv
 from prediction.data.tracks import Track, TrackSet

@@ -14,7 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import pytest
-from test_sim_support import make_test_controller
+from support.sim_support import make_test_controller
 
 from scenarios.campaign import TIMING_FIELDS, WORKER_DIED
 from scenarios.evaluate import evaluate

@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
-from _data_synth import DT, ROAD, make_track, make_trackset
 from hypothesis import given
 from hypothesis import strategies as st
+from support.data_synth import DT, ROAD, make_track, make_trackset
 
 from prediction.data.dataset import build_samples
 from prediction.data.features import (

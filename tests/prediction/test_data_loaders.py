@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _data_synth import ROAD, make_track, make_trackset
+from support.data_synth import ROAD, make_track, make_trackset
 
 from prediction.data.commonroad import load_commonroad_xml
 from prediction.data.ngsim import NgsimOptions, load_ngsim_csv, load_ngsim_csv_all, write_ngsim_csv

@@ -73,5 +73,5 @@ def make_trackset(seed: int = 0, n_vehicles: int = 12, source: str = "synthetic"
             )
         )
     return TrackSet(
-        ROAD, tuple(tracks), DT, source, {"format": "synthetic"}, ("made by tests/_data_synth.py",)
+        ROAD, tuple(tracks), DT, source, {"format": "synthetic"}, ("made by tests/support/data_synth.py",)
     )

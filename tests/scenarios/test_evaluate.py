@@ -7,7 +7,7 @@ import json
 import math
 
 import pytest
-from test_sim_support import make_test_controller
+from support.sim_support import make_test_controller
 
 from scenarios.campaign import TIMING_FIELDS, plan_runs, read_rows
 from scenarios.evaluate import evaluate

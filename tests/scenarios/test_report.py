@@ -9,8 +9,8 @@ import re
 from html.parser import HTMLParser
 
 import matplotlib.image as mpimg
+from support.sim_support import make_test_controller
 from test_evaluate import CONTROLLERS, SCENARIOS
-from test_sim_support import make_test_controller
 
 from scenarios.evaluate import evaluate
 from scenarios.report import summary_table_markdown

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from _data_synth import make_trackset
+from support.data_synth import make_trackset
 
 from prediction.data.ngsim import write_ngsim_csv
 from scenarios.cli import main

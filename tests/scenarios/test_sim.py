@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_sim_support import BrokenController, ConstantController, IDMTestController, OracleTestController
+from support.sim_support import BrokenController, ConstantController, IDMTestController, OracleTestController
 
 from scenarios.perception import FaultSpec, Perception, PerceptionConfig, vehicle_state_prechecked
 from scenarios.sim import SimOptions, grade_at, run_scenario
 from scenarios.spec import EgoSpec, EventSpec, RandomTrafficSpec, RoadSpec, Scenario, VehicleSpec
-from scenarios.traffic import Body, _idm, build_traffic
+from scenarios.traffic import Body, build_traffic
+from scenarios.traffic.kernels import idm as _idm
 from vehicle_models.drivers import IDMParams, idm_acceleration
 from vehicle_models.scene import Road, VehicleState
 

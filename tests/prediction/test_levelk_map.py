@@ -191,7 +191,7 @@ class _RecordingController:
     needs_true_future = False
 
     def __init__(self):
-        from test_sim_support import IDMTestController
+        from support.sim_support import IDMTestController
 
         from prediction.levelk import LevelKPredictor
 

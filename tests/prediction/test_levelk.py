@@ -42,7 +42,7 @@ MP = ManeuverParams(lane_change_duration=4.5, accel_shift=1.0, decel_shift=1.0, 
 # The scenes below state their drivers' intent through the speed limit (the seed's reading: everybody
 # wants the limit) and start from rest in acceleration; since issue 9 the defaults estimate desired
 # speeds from observed motion and start rollouts from the measured acceleration, so the premise is
-# pinned here (tests/test_levelk_quality.py covers the new defaults).
+# pinned here (tests/prediction/test_levelk_quality.py covers the new defaults).
 CFG = LevelKConfig(car_following=CF, maneuver=MP, desired_speed=DesiredSpeedConfig(mode="limit"))
 
 
@@ -609,7 +609,7 @@ def test_documented_configuration_is_the_default(tmp_path):
     checked)."""
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "levelk.md").read_text(encoding="utf-8")
+    text = (Path(__file__).resolve().parents[2] / "docs" / "levelk.md").read_text(encoding="utf-8")
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     path = tmp_path / "documented.toml"
     path.write_text(block)

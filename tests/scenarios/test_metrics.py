@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from test_sim_support import ConstantController
+from support.sim_support import ConstantController
 
 from scenarios.campaign import summarise
 from scenarios.metrics import (
