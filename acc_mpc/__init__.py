@@ -2,7 +2,7 @@
 
 Public surface (see docs/mpc.md):
 
-* :func:`make_controller` — ``cth``, ``mpc-cv``, ``mpc-oracle``, ``mpc-levelk``;
+* :func:`make_controller` — ``cth``, ``mpc-nofuel``, ``mpc-cv``, ``mpc-oracle``, ``mpc-levelk``;
 * :class:`PredictiveMPC` — the MPC as a Controller, with any Predictor;
 * :class:`MPCConfig`, :class:`MPCWeights`, :class:`ComfortLimits` — its configuration;
 * :class:`ConstantVelocityPredictor` — the lead at constant velocity (Predictor protocol);

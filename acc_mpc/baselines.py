@@ -53,8 +53,12 @@ poles. The defaults in :class:`CTHConfig` are the design's result for h = 1.8 s,
 
 The factory
 -----------
-``make_controller(name, predictor=None, **options)`` for ``cth``, ``mpc-cv``, ``mpc-oracle``,
-``mpc-levelk`` (the last needs a ``predictor``). Options are :class:`CTHConfig` fields for ``cth`` and
+``make_controller(name, predictor=None, **options)`` for ``cth``, ``mpc-nofuel``, ``mpc-cv``,
+``mpc-oracle``, ``mpc-levelk`` (the last needs a ``predictor``). ``mpc-nofuel`` is ``mpc-cv`` with the
+fuel terms of its cost switched off (:func:`without_fuel`: the fuel rate, the terminal energy value
+and the braking-power cost weigh 0; tracking and comfort stay), so a report can split the saving
+into the fuel cost's share (``mpc-nofuel → mpc-cv``) and the prediction's (``mpc-cv → mpc-levelk``).
+Options are :class:`CTHConfig` fields for ``cth`` and
 :class:`~acc_mpc.config.MPCConfig` fields (or ``config=MPCConfig(...)``) for the MPCs; an unknown
 option raises ``ValueError``.
 """
@@ -84,9 +88,10 @@ __all__ = [
     "design_cth_gains",
     "make_controller",
     "string_stability_peak",
+    "without_fuel",
 ]
 
-CONTROLLER_NAMES = ("cth", "mpc-cv", "mpc-oracle", "mpc-levelk")
+CONTROLLER_NAMES = ("cth", "mpc-nofuel", "mpc-cv", "mpc-oracle", "mpc-levelk")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -324,6 +329,13 @@ def _build_config(cls, options: dict, owner: str):
     return dataclasses.replace(config, **options) if options else config
 
 
+def without_fuel(config: MPCConfig) -> MPCConfig:
+    """``config`` with the fuel terms of the cost at zero weight (fuel rate, terminal energy value,
+    braking power): what ``mpc-nofuel`` plans with."""
+    weights = dataclasses.replace(config.weights, fuel=0.0, terminal_energy=0.0, brake_energy=0.0)
+    return dataclasses.replace(config, weights=weights)
+
+
 def make_controller(name: str, predictor: Predictor | None = None, **options) -> Controller:
     """The controller ``name`` (one of :data:`CONTROLLER_NAMES`).
 
@@ -344,6 +356,10 @@ def make_controller(name: str, predictor: Predictor | None = None, **options) ->
     config = _build_config(MPCConfig, opts, name)
     if name == "mpc-cv":
         return PredictiveMPC(ConstantVelocityPredictor(), config, name="mpc-cv", solver=solver)
+    if name == "mpc-nofuel":
+        return PredictiveMPC(
+            ConstantVelocityPredictor(), without_fuel(config), name="mpc-nofuel", solver=solver
+        )
     if name == "mpc-oracle":
         return PredictiveMPC(None, config, oracle=True, name="mpc-oracle", solver=solver)
     if predictor is None:

@@ -157,3 +157,18 @@ def test_corrected_fuel_uses_the_kinetic_energy_difference():
     ref = run_closed_loop(make_controller("cth"), ScriptedScenario("free", 5.0, 25.0, 21.0, (), ROAD))
     dke = 0.5 * TRUCK.mass * (ref.metrics["final_speed"] ** 2 - res.metrics["final_speed"] ** 2)
     assert corrected_fuel(res, ref) == pytest.approx(res.metrics["fuel_g"] + dke / (0.40 * 42.8e6) * 1000.0)
+
+
+def test_mpc_nofuel_is_mpc_cv_without_the_fuel_terms():
+    from acc_mpc.baselines import without_fuel
+
+    nofuel = make_controller("mpc-nofuel", time_gap=2.0)
+    assert nofuel.name == "mpc-nofuel" and isinstance(nofuel, Controller)
+    w = nofuel.config.weights
+    assert (w.fuel, w.terminal_energy, w.brake_energy) == (0.0, 0.0, 0.0)
+    assert nofuel.config.time_gap == 2.0 and w.speed == MPCConfig().weights.speed > 0  # tracking kept
+    assert without_fuel(MPCConfig(time_gap=2.0)) == nofuel.config
+    # without the fuel cost it does not coast: behind a lead oscillating in speed it burns more fuel
+    sc = {s.title: s for s in standard_scenarios()}["lead-oscillates"]
+    fuel = {n: run_closed_loop(make_controller(n), sc).metrics["fuel_g"] for n in ("mpc-cv", "mpc-nofuel")}
+    assert fuel["mpc-nofuel"] > 1.02 * fuel["mpc-cv"]
