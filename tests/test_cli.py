@@ -5,11 +5,17 @@ import sys
 from scenarios.cli import main
 
 
-def test_version_and_help(capsys):
+def _exit_code(argv: list[str]) -> int | str | None:
+    """The exit status of ``levelk-acc ARGV``: what main() returns, or the code of the SystemExit it
+    raises (argparse's --version and --help exit)."""
     try:
-        main(["--version"])
+        return main(argv)
     except SystemExit as exc:
-        assert exc.code == 0
+        return exc.code
+
+
+def test_version_and_help(capsys):
+    assert _exit_code(["--version"]) == 0
     assert "levelk-acc" in capsys.readouterr().out
     out = subprocess.run(
         [sys.executable, "-m", "scenarios.cli", "--help"], capture_output=True, text=True, check=True

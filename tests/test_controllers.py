@@ -75,11 +75,11 @@ def test_bad_rates_are_refused(every):
 
 
 def test_build_controller_takes_the_option_and_keeps_the_others_for_the_mpc():
+    # the documented default: a prediction every 8 control cycles, 2.5 Hz at the 50 ms cycle
+    # (README, docs/performance.md); the default controller is built with it
+    assert DEFAULT_PREDICT_EVERY == 8
     default = build_controller(ControllerSpec("mpc-levelk"))
-    if DEFAULT_PREDICT_EVERY == 1:
-        assert not isinstance(default.predictor, PeriodicPredictor)
-    else:
-        assert default.predictor.every == DEFAULT_PREDICT_EVERY
+    assert isinstance(default.predictor, PeriodicPredictor) and default.predictor.every == 8
     every_cycle = build_controller(ControllerSpec("mpc-levelk", options={"predict_every": 1}))
     assert not isinstance(every_cycle.predictor, PeriodicPredictor)
     four = build_controller(ControllerSpec("mpc-levelk", options={"predict_every": 4, "max_hypotheses": 6}))

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
@@ -33,10 +35,78 @@ def test_the_test_command_is_the_one_ci_runs():
     assert test_cmd in ci.splitlines()
 
 
-def test_the_main_command_runs_the_evaluation():
+SHORT_SCENARIO = """
+format = "levelk-acc-scenarios"
+version = 1
+
+[[scenario]]
+title = "short following"
+description = "The truck follows a car for a few seconds."
+distance = 150.0
+duration = 20.0
+road = { n_lanes = 3 }
+ego = { lane = 1, speed = 22.0, set_speed = 25.0 }
+  [[scenario.vehicle]]
+  id = 1
+  lane = 1
+  x = 55.0
+  v = 22.0
+  lane_changes = false
+"""
+
+
+def _table(text: str, first_cell: str) -> list[list[str]]:
+    """The cells of the Markdown table in ``text`` whose header starts with ``| first_cell |``."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(f"| {first_cell} |"))
+    rows = []
+    for ln in lines[start:]:
+        if not ln.startswith("|"):
+            break
+        rows.append([c.strip() for c in ln.strip().strip("|").split("|")])
+    return rows
+
+
+@pytest.mark.slow
+def test_the_main_command_runs_the_evaluation(tmp_path):
+    """The README's main command, run as written but on one short scenario and with the level-k
+    predictor alone (training the default fusion model takes minutes): it prints the summary table
+    the README shows, with a row for each of the four controllers, and writes the files it names."""
     main_cmd = _blocks("bash")[0].strip()
     assert main_cmd.startswith("python3 -m venv .venv && .venv/bin/pip install . && ")
-    assert ".venv/bin/levelk-acc evaluate" in main_cmd
+    args = main_cmd.split(" && ")[-1].split()
+    assert args[:2] == [".venv/bin/levelk-acc", "evaluate"]
+    out_dir = tmp_path / args[args.index("--out") + 1]
+    args[args.index("--out") + 1] = str(out_dir)
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(SHORT_SCENARIO, encoding="utf-8")
+    short = ["--scenario", str(scenario), "--no-fusion", "--no-replay", "--no-progress"]
+    run = subprocess.run(
+        [sys.executable, "-m", "scenarios.cli", *args[1:], *short],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+        check=False,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    shown, printed = _table(README, "controller"), _table(run.stdout, "controller")
+    assert printed[:2] == shown[:2]  # the same header (and alignment row) as the README's table
+    rows = printed[2:]
+    assert [r[0] for r in rows] == ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]
+    header = printed[0]
+    for r in rows:
+        cell = dict(zip(header, r, strict=True))
+        assert 10.0 < float(cell["fuel L/100 km"]) < 200.0, r
+        assert cell["collisions"] == "0", r
+    assert rows[0][header.index("saving vs cth %")] == "(baseline)"
+    assert "Prediction benefit captured" in run.stdout
+    assert "4 run(s) done, 0 resumed; wrote" in run.stdout
+    for name in ("results.csv", "results.json", "report.md", "report.html"):
+        assert (out_dir / name).is_file() and (out_dir / name).stat().st_size > 0, name
+    assert "mpc-levelk" in (out_dir / "report.html").read_text(encoding="utf-8")
+    assert list((out_dir / "plots").glob("*.png"))
+    assert len(list((out_dir / "runs").glob("*.json"))) == 4
 
 
 def test_the_plug_in_example_runs_and_both_controllers_finish(tmp_path):

@@ -70,7 +70,9 @@ def controllers():
 def test_scenario_runs_for_every_controller(scenario, name, controllers):
     r = run_scenario(scenario, controllers[name], options=SimOptions(duration=1.5))
     m = r.metrics
-    assert m["status"] in ("ok", "incomplete", "collision")
+    # the first 1.5 s of every scenario are collision-free for every controller (the runs are cut
+    # short, so "incomplete" is the expected status; "collision" and "error" are failures)
+    assert m["status"] in ("ok", "incomplete") and not m["collision"], m["status"]
     assert not any(f.kind == "controller_error" for f in r.faults), [f.detail for f in r.faults][:3]
     assert math.isfinite(m["fuel_g"])
 
