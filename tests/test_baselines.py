@@ -42,6 +42,7 @@ def _car(vid: int, x: float, lane: int, v: float, y: float | None = None) -> Veh
 
 
 # --- factory -------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_factory_builds_every_controller_with_the_role():
     for name in ("cth", "mpc-cv", "mpc-oracle"):
         ctrl = make_controller(name)

@@ -130,6 +130,7 @@ def test_tracker_drops_stale_anchors_and_forgets():
     np.testing.assert_allclose(tracker.belief(1), np.full(3, 1 / 3))
 
 
+@pytest.mark.slow
 def test_tracker_hindsight_mode_resimulates_decisions():
     """In hindsight mode the levels' decisions are re-simulated: a vehicle that really kept its
     lane and speed on an empty road matches the level whose decision was keep (code 0), not the one

@@ -57,6 +57,7 @@ def test_simulation_reproduces_its_own_data():
     np.testing.assert_allclose(sim, pairs.spacing, atol=1e-9)  # m
 
 
+@pytest.mark.slow
 def test_calibration_recovers_known_parameters_on_held_back_pairs(tmp_path):
     pairs = _synthetic_pairs()
     res = calibrate(pairs, test_fraction=0.25, seed=1, max_iter=150)

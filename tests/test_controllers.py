@@ -88,6 +88,7 @@ def test_build_controller_takes_the_option_and_keeps_the_others_for_the_mpc():
         build_controller(ControllerSpec("mpc-levelk", options={"predict_every": 0}))
 
 
+@pytest.mark.slow
 def test_levelk_scope_reaches_the_fused_predictor(tmp_path):
     from prediction.fusion import FusedPredictor, FusionModel
     from prediction.svm import SVMManeuverClassifier
@@ -104,6 +105,7 @@ def test_levelk_scope_reaches_the_fused_predictor(tmp_path):
     assert isinstance(fused, FusedPredictor) and fused.levelk_scope == "ego-game"
 
 
+@pytest.mark.slow
 def test_bench_sim_counts_predictions_at_the_chosen_rate():
     from scenarios.bench import bench_sim
 

@@ -87,6 +87,7 @@ def test_commands_refuse_bad_input(tmp_path, capsys):
     assert main(["train", "--data", str(bad), "--model", "m", "--time-range", "5:1"]) == 2
 
 
+@pytest.mark.slow
 def test_calibrate_command(tmp_path, capsys):
     rng = np.random.default_rng(0)
     rows = ["pair_id,time,local_y,v_vel,preceding_local_y,preceding_length,preceding_vel"]

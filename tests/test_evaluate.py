@@ -131,6 +131,7 @@ def test_a_failing_run_does_not_stop_the_others(tmp_path):
     assert again.ran == 2 and again.skipped == 6
 
 
+@pytest.mark.slow
 def test_dask_backend_gives_the_same_results_as_local(tmp_path):
     distributed = pytest.importorskip("distributed")
     local = evaluate(SCENARIOS, CONTROLLERS, tmp_path / "local", factory=make_test_controller, report=False)
@@ -153,6 +154,7 @@ def test_dask_backend_gives_the_same_results_as_local(tmp_path):
     _same(read_rows(tmp_path / "local"), read_rows(tmp_path / "dask"))
 
 
+@pytest.mark.slow
 def test_process_pool_gives_the_same_results_as_local(tmp_path):
     local = evaluate(SCENARIOS[:1], CONTROLLERS, tmp_path / "a", factory=make_test_controller, report=False)
     pool = evaluate(

@@ -23,8 +23,6 @@ def test_parse_controllers_always_runs_the_baseline_first():
 
 
 def test_build_controller_composes_the_product():
-    pytest.importorskip("acc_mpc")
-    pytest.importorskip("prediction.levelk")
     ctrl = build_controller(ControllerSpec("mpc-levelk"))  # no model: the level-k predictor alone
     assert ctrl.name == "mpc-levelk" and not ctrl.needs_true_future
     inner = getattr(ctrl.predictor, "predictor", ctrl.predictor)  # inside the prediction-rate wrapper

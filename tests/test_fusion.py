@@ -83,6 +83,7 @@ class StubLevelK:
         return ScenePrediction(scene.time, out)
 
 
+@pytest.mark.slow
 def test_fused_predictor_keeps_history_and_sums_to_one():
     model = FusionModel(svm=_fitted_svm(), method="poe", alpha=1.0, beta=1.0)
     lk = StubLevelK()
@@ -214,6 +215,7 @@ class TruthLevelK:
         return ScenePrediction(scene.time, out)
 
 
+@pytest.mark.slow
 def test_train_from_track_sets(tmp_path):
     sets = [make_trackset(seed=s, n_vehicles=16, source=f"sim:{s}") for s in range(3)]
     grid = {"kernel": ["rbf"], "C": [1.0], "gamma": ["scale"], "class_weight": ["sqrt"]}

@@ -346,6 +346,7 @@ def _fuzz_bytes(name, reader, suffix, seeds, tmp_path, data, structured=None):
     return expect_clean(lambda: reader(path), path)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_ngsim_csv(seeds, tmp_path, data):
@@ -370,6 +371,7 @@ def _json_edits(seed: bytes):
 SCENE_JUNK = (None, True, False, 0, -1, 1e308, -1e308, 1e-310, 2**63, 2**70, "", "nan", "x" * 30, [], {}, [1])
 
 
+@pytest.mark.slow
 def test_fuzz_scene_json(seeds, tmp_path):
     """Scene files, fuzzed by a seeded loop rather than hypothesis (whose replay of this strategy was
     flaky in CI: "inconsistent data generation"): 1,500 documents with 1–3 values replaced, keys removed
@@ -409,6 +411,7 @@ def test_fuzz_scene_json(seeds, tmp_path):
             assert isinstance(sf.scene, Scene) and all(t in sf.scene for t in (sf.targets or ()))
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_packaged_sample(seeds, tmp_path, data):
@@ -422,6 +425,7 @@ def _toml_edits(seed: bytes):
     )
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_scenario_toml(seeds, tmp_path, data):
@@ -430,12 +434,14 @@ def test_fuzz_scenario_toml(seeds, tmp_path, data):
         assert all(sc.duration > 0 and sc.distance > 0 for sc in scs)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_levelk_parameter_toml(seeds, tmp_path, data):
     _fuzz_bytes("levelk", load_config, ".toml", seeds, tmp_path, data, _toml_edits)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_calibrated_parameter_toml(seeds, tmp_path, data):
@@ -468,6 +474,7 @@ def _model_edits(seed: bytes):
     return edit()
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_model_file(seeds, tmp_path, data):
@@ -500,6 +507,7 @@ def vehicle_kwargs(draw):
     return kw
 
 
+@pytest.mark.slow
 @settings(max_examples=500, deadline=None, database=None, derandomize=True)
 @given(
     time=NUMBER,
@@ -563,6 +571,7 @@ def xml_edits(draw, data: bytes) -> bytes:
     return text.encode("utf-8")
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_fuzz_commonroad_xml(seeds, tmp_path, data):

@@ -200,6 +200,7 @@ def test_independent_and_joint_paths_agree():
         np.testing.assert_array_equal(one.lane[0], batch.lane[c])
 
 
+@pytest.mark.slow
 def test_measured_acceleration_is_the_initial_condition_and_fades():
     """With ``accel_memory`` τ a rollout starts at the measured acceleration and relaxes toward the
     model's: a free car braking at −3 m/s² keeps braking at first, w(t) = e^(−t/τ)."""

@@ -39,6 +39,7 @@ def mpc_cv():
     return make_controller("mpc-cv")
 
 
+@pytest.mark.slow
 def test_steady_following_converges_to_desired_gap(mpc_cv):
     # the truck starts 70 m behind a 20 m/s lead at 23 m/s and must settle at d_min + T·v
     sc = ScriptedScenario("approach", 45.0, 25.0, 23.0, (ScriptedVehicle(1, 74.5, 20.0, 0),), ROAD)
@@ -51,6 +52,7 @@ def test_steady_following_converges_to_desired_gap(mpc_cv):
     assert res.metrics["fallbacks"] == 0
 
 
+@pytest.mark.slow
 def test_lead_braking_no_collision_within_iso(mpc_cv):
     # lead at 25 m/s brakes at 3 m/s² to a stop; the truck follows at the desired gap
     res = run_closed_loop(mpc_cv, SCENARIOS["lead-brakes-3"])
@@ -70,6 +72,7 @@ def _onset_and_peak(res) -> tuple[float, float]:
     return onset, float(-res.a.min())
 
 
+@pytest.mark.slow
 def test_likely_cut_in_opens_gap_earlier_and_more_gently():
     sc = SCENARIOS["cut-in"]
     likely = PredictiveMPC(ScriptedCutInPredictor(sc, 2, 0.9), MPCConfig(), name="p0.9")
@@ -87,6 +90,7 @@ def test_likely_cut_in_opens_gap_earlier_and_more_gently():
         assert r.metrics["collision"] == 0.0
 
 
+@pytest.mark.slow
 def test_free_road_tracks_set_speed_within_power_limit(mpc_cv):
     sc = ScriptedScenario("free", 60.0, 25.0, 18.0, (), ROAD)
     res = run_closed_loop(mpc_cv, sc)
@@ -151,6 +155,7 @@ def test_predictor_failure_gives_fallback_not_crash():
     assert cmd.accel < 0  # it still plans against the lead it sees (constant velocity)
 
 
+@pytest.mark.slow
 def test_close_cut_in_no_collision():
     # a neighbour cuts in 9 m ahead while 3 m/s slower: too close to keep any gap
     res = run_closed_loop(make_controller("mpc-cv"), SCENARIOS["close-cut-in"])
@@ -178,6 +183,7 @@ def test_time_limit_turns_a_slow_solve_into_a_fallback():
     assert math.isfinite(cmd.accel) and cmd.accel < 0  # a vehicle is ahead: it brakes
 
 
+@pytest.mark.slow
 def test_a_wrong_prediction_does_not_crash_the_truck():
     """A predictor that expects the braking lead to accelerate: the measured stopped-equivalent row
     still stops the truck behind it."""

@@ -109,6 +109,7 @@ def test_the_main_command_runs_the_evaluation(tmp_path):
     assert len(list((out_dir / "runs").glob("*.json"))) == 4
 
 
+@pytest.mark.slow
 def test_the_plug_in_example_runs_and_both_controllers_finish(tmp_path):
     (code,) = [b for b in _blocks("python") if "class SimpleACC" in b]
     script = tmp_path / "example.py"

@@ -55,6 +55,7 @@ def test_draws_are_deterministic_and_do_not_depend_on_n():
     assert a.scenario.title.startswith("stress 0003")
 
 
+@pytest.mark.slow
 def test_every_kind_is_drawn_and_every_case_meets_the_criterion():
     crit = Criterion()
     cases = draw_cases(24, seed=1)
@@ -234,6 +235,7 @@ def test_sweep_writes_everything_and_failures_replay_exactly(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_resumes(tmp_path):
     clean = run_stress(N, 0, CONTROLLERS, tmp_path / "clean", start=START, factory=sweep_factory)
     out = tmp_path / "s"
@@ -267,6 +269,7 @@ def test_outcome_order():
 # ------------------------------------------------------------------------------------------------
 # the command line
 # ------------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_stress_then_evaluate_replays_a_case_exactly(tmp_path, capsys):
     out = tmp_path / "s"
     assert (
@@ -378,6 +381,7 @@ def test_a_lead_that_eases_into_a_hard_stop_is_a_new_onset():
     assert not check_survivable(pv, Criterion())[0]
 
 
+@pytest.mark.slow
 def test_cases_drawn_in_worker_processes_are_the_same():
     crit = Criterion()
     alone = draw_cases_parallel(range(3, 9), 5, crit, "ideal", False, workers=1)

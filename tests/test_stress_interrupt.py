@@ -78,6 +78,7 @@ def _stable(row: dict) -> dict:
     return {k: v for k, v in row.items() if k not in TIMING_FIELDS}
 
 
+@pytest.mark.slow
 def test_keyboard_interrupt_keeps_finished_runs_and_resume_completes(tmp_path):
     clean = evaluate(SCENARIOS, CONTROLLERS, tmp_path / "clean", factory=make_test_controller, report=False)
     out = tmp_path / "ev"
@@ -97,6 +98,7 @@ def test_keyboard_interrupt_keeps_finished_runs_and_resume_completes(tmp_path):
         assert got[key]["series"] == ref[key]["series"], key
 
 
+@pytest.mark.slow
 def test_keyboard_interrupt_in_a_worker_stops_the_pool_and_resume_completes(tmp_path):
     out = tmp_path / "ev"
     factory = functools.partial(interrupting_factory, counter=str(tmp_path / "n"), after=3)
@@ -109,6 +111,7 @@ def test_keyboard_interrupt_in_a_worker_stops_the_pool_and_resume_completes(tmp_
     assert all(r["status"] != "error" for r in again.rows)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_does_not_stop_the_others(tmp_path):
     factory = functools.partial(killing_factory, marker=str(tmp_path / "marker"))
     res = evaluate(SCENARIOS[:1], CONTROLLERS, tmp_path / "ev", factory=factory, workers=2, report=False)
@@ -141,6 +144,7 @@ class _BreaksOnSecondSubmit(ProcessPoolExecutor):
         return super().submit(fn, *args, **kwargs)
 
 
+@pytest.mark.slow
 def test_a_pool_found_broken_at_submit_loses_no_run(tmp_path, monkeypatch):
     monkeypatch.setattr("scenarios.evaluate.ProcessPoolExecutor", _BreaksOnSecondSubmit)
     res = evaluate(

@@ -57,6 +57,7 @@ def test_sequence_metrics_counts_recall_precision():
     assert m["token_accuracy"] == pytest.approx(9 / 12)
 
 
+@pytest.mark.slow
 def test_study_command_on_a_small_synthetic_set(synth_csv, tmp_path, capsys):
     out = tmp_path / "study"
     args = ["study", "all", "--data", str(synth_csv[0]), "--quick", "--stride", "1.0", "--out", str(out)]

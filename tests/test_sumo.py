@@ -163,6 +163,7 @@ def test_record_starts_as_in_the_project_simulator():
         np.testing.assert_allclose(rec["v"][0], spec.v, atol=1e-6)  # m/s
 
 
+@pytest.mark.slow
 @needs_sumo
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_every_controller_in_a_short_cosimulation(name):
@@ -291,6 +292,7 @@ def test_sumo_lane_change_model_cuts_in_and_reaches_the_predictor():
     assert sum(1 for u in log if u.vehicle_id == 3) >= 5
 
 
+@pytest.mark.slow
 @needs_sumo
 def test_sumo_cut_ins_move_the_level_k_beliefs():
     """Dense SUMO-native traffic with assertive lane changers: vehicles cut in ahead of the truck and
