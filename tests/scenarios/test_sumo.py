@@ -398,7 +398,8 @@ def test_stress_sweep_in_sumo_and_its_failures_replay(tmp_path):
     from scenarios.spec import load_scenarios
     from scenarios.stress import run_stress
 
-    # cases 5-7 of seed 0 are braking leads (tests/scenarios/test_stress.py pins the draw); mpc-cv never brakes
+    # cases 5-7 of seed 0 are braking leads (tests/scenarios/test_stress.py pins the draw);
+    # mpc-cv never brakes
     def factory(spec):
         if spec.name == "mpc-cv":
             from support.sim_support import ConstantController
