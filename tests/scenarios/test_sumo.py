@@ -164,6 +164,7 @@ def test_record_starts_as_in_the_project_simulator():
         np.testing.assert_allclose(rec["v"][0], spec.v, atol=1e-6)  # m/s
 
 
+@pytest.mark.slow
 @needs_sumo
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_every_controller_in_a_short_cosimulation(name):
@@ -292,6 +293,7 @@ def test_sumo_lane_change_model_cuts_in_and_reaches_the_predictor():
     assert sum(1 for u in log if u.vehicle_id == 3) >= 5
 
 
+@pytest.mark.slow
 @needs_sumo
 def test_sumo_cut_ins_move_the_level_k_beliefs():
     """Dense SUMO-native traffic with assertive lane changers: vehicles cut in ahead of the truck and
@@ -396,7 +398,8 @@ def test_stress_sweep_in_sumo_and_its_failures_replay(tmp_path):
     from scenarios.spec import load_scenarios
     from scenarios.stress import run_stress
 
-    # cases 5-7 of seed 0 are braking leads (tests/scenarios/test_stress.py pins the draw); mpc-cv never brakes
+    # cases 5-7 of seed 0 are braking leads (tests/scenarios/test_stress.py pins the draw);
+    # mpc-cv never brakes
     def factory(spec):
         if spec.name == "mpc-cv":
             from support.sim_support import ConstantController
