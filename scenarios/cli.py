@@ -319,7 +319,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--controllers",
-        default="cth,mpc-cv,mpc-levelk,mpc-oracle",
+        default="cth,mpc-nofuel,mpc-cv,mpc-levelk,mpc-oracle",
         help="comma-separated controllers (cth, the baseline, is always run)",
     )
     p.add_argument("--out", default="out/evaluate", help="output folder (default out/evaluate)")
@@ -575,9 +575,10 @@ def _add_fingerprint(sub: argparse._SubParsersAction) -> None:
         help="hash every closed-loop number of the default suite's runs (and one SUMO run); --compare "
         "tells whether a change altered any",
         description=fingerprint.__doc__.split("\n\n")[0] + " Runs the default suite and the bench "
-        "scenario under cth, mpc-cv, mpc-levelk and mpc-oracle for their full durations (and, where SUMO "
-        "is installed, one SUMO merge record) and writes one SHA-256 per run over its series, faults and "
-        "metrics, and one over the evaluation's figures; with --compare, exit status 1 when any differs.",
+        "scenario under cth, mpc-nofuel, mpc-cv, mpc-levelk and mpc-oracle for their full durations (and, "
+        "where SUMO is installed, one SUMO merge record) and writes one SHA-256 per run over its series, "
+        "faults and metrics, and one over the evaluation's figures; with --compare, exit status 1 when any "
+        "differs.",
     )
     fingerprint.add_arguments(p)
     p.set_defaults(func=fingerprint.run)

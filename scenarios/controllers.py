@@ -1,6 +1,6 @@
 """The controllers an evaluation compares, built by name.
 
-``cth``, ``mpc-cv`` and ``mpc-oracle`` come straight from :func:`acc_mpc.make_controller`;
+``cth``, ``mpc-nofuel``, ``mpc-cv`` and ``mpc-oracle`` come straight from :func:`acc_mpc.make_controller`;
 ``mpc-levelk`` is the product: :func:`acc_mpc.make_controller` ("mpc-levelk") given the fused
 predictor (:class:`prediction.fusion.FusedPredictor`: the SVM motion classifier fused with the level-k
 game, :class:`prediction.levelk.LevelKPredictor`). Its fusion model is the ``--model FILE`` the user
@@ -45,7 +45,7 @@ __all__ = [
     "parse_controllers",
 ]
 
-CONTROLLER_NAMES: tuple[str, ...] = ("cth", "mpc-cv", "mpc-levelk", "mpc-oracle")
+CONTROLLER_NAMES: tuple[str, ...] = ("cth", "mpc-nofuel", "mpc-cv", "mpc-levelk", "mpc-oracle")
 DEFAULT_CONTROLLERS: tuple[str, ...] = CONTROLLER_NAMES
 DEFAULT_PREDICT_EVERY = (
     8  # control cycles per prediction of mpc-levelk: 2.5 Hz at the 50 ms cycle (docs/performance.md)

@@ -208,6 +208,7 @@ def evaluate(
         "summary": summary["summary"],
         "prediction_benefit_captured": summary["prediction_benefit_captured"],
         "prediction_benefit_note": summary["prediction_benefit_note"],
+        "saving_split": summary["saving_split"],
         "fuel_scenarios": summary["fuel_scenarios"],
         "excluded_scenarios": summary["excluded_scenarios"],
         "protocol": {

@@ -4,8 +4,8 @@
 (also ``python -m scenarios.fingerprint``) runs
 
 * every scenario of the default suite and the ``bench sim`` scenario, for its full duration (or ``S``
-  simulated seconds each with ``--seconds``), under ``cth``, ``mpc-cv``, ``mpc-levelk`` (the default
-  fusion model) and ``mpc-oracle``;
+  simulated seconds each with ``--seconds``), under ``cth``, ``mpc-nofuel``, ``mpc-cv``, ``mpc-levelk``
+  (the default fusion model) and ``mpc-oracle``;
 * where SUMO is installed (and not ``--no-sumo``), the SUMO suite's on-ramp merge record under ``mpc-cv``
   and ``mpc-levelk``;
 
@@ -51,7 +51,7 @@ __all__ = [
     "run",
 ]
 
-CONTROLLERS = ("cth", "mpc-cv", "mpc-levelk", "mpc-oracle")
+CONTROLLERS = ("cth", "mpc-nofuel", "mpc-cv", "mpc-levelk", "mpc-oracle")
 SUMO_RECORD = "SUMO: on-ramp merge"  # the SUMO suite's record with a lane that ends
 SUMO_CONTROLLERS = ("mpc-cv", "mpc-levelk")
 EVALUATION = "(evaluation)"

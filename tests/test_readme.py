@@ -71,7 +71,8 @@ def _table(text: str, first_cell: str) -> list[list[str]]:
 def test_the_main_command_runs_the_evaluation(tmp_path):
     """The README's main command, run as written but on one short scenario and with the level-k
     predictor alone (training the default fusion model takes minutes): it prints the summary table
-    the README shows, with a row for each of the four controllers, and writes the files it names."""
+    the README shows, with a row for each of the five controllers, the split of the saving between the
+    fuel cost and the prediction, and writes the files it names."""
     main_cmd = _blocks("bash")[0].strip()
     assert main_cmd.startswith("python3 -m venv .venv && .venv/bin/pip install . && ")
     args = main_cmd.split(" && ")[-1].split()
@@ -93,7 +94,7 @@ def test_the_main_command_runs_the_evaluation(tmp_path):
     shown, printed = _table(README, "controller"), _table(run.stdout, "controller")
     assert printed[:2] == shown[:2]  # the same header (and alignment row) as the README's table
     rows = printed[2:]
-    assert [r[0] for r in rows] == ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]
+    assert [r[0] for r in rows] == ["cth", "mpc-nofuel", "mpc-cv", "mpc-levelk", "mpc-oracle"]
     header = printed[0]
     for r in rows:
         cell = dict(zip(header, r, strict=True))
@@ -101,12 +102,14 @@ def test_the_main_command_runs_the_evaluation(tmp_path):
         assert cell["collisions"] == "0", r
     assert rows[0][header.index("saving vs cth %")] == "(baseline)"
     assert "Prediction benefit captured" in run.stdout
-    assert "4 run(s) done, 0 resumed; wrote" in run.stdout
+    assert "Fuel saved by the fuel cost (mpc-nofuel → mpc-cv)" in run.stdout
+    assert "by the prediction (mpc-cv → mpc-levelk)" in run.stdout
+    assert "5 run(s) done, 0 resumed; wrote" in run.stdout
     for name in ("results.csv", "results.json", "report.md", "report.html"):
         assert (out_dir / name).is_file() and (out_dir / name).stat().st_size > 0, name
     assert "mpc-levelk" in (out_dir / "report.html").read_text(encoding="utf-8")
     assert list((out_dir / "plots").glob("*.png"))
-    assert len(list((out_dir / "runs").glob("*.json"))) == 4
+    assert len(list((out_dir / "runs").glob("*.json"))) == 5
 
 
 @pytest.mark.slow

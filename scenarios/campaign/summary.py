@@ -8,7 +8,10 @@ every run: ``collisions``, ``min_gap_m``, ``min_ttc_s``, ``rms_jerk_mps3`` (time
 ``solve_ms_p50/p99`` and ``predict_ms_p50/p99`` (pooled over all control cycles), ``fallbacks``.
 ``prediction_benefit_captured`` = (fuel_cv − fuel_levelk) / (fuel_cv − fuel_oracle) on the same
 scenarios (``None`` when a controller is missing or the oracle is not better than mpc-cv, when the
-ratio means nothing).
+ratio means nothing). ``saving_split`` splits the MPC's saving on the same scenarios into the fuel
+cost's share, ``fuel_cost_pct`` = 100·(1 − fuel_cv/fuel_nofuel) (``mpc-nofuel → mpc-cv``: the same MPC
+and prediction, with and without the fuel terms), and the prediction's, ``prediction_pct`` =
+100·(1 − fuel_levelk/fuel_cv) (``mpc-cv → mpc-levelk``); each ``None`` without both controllers.
 """
 
 from __future__ import annotations
@@ -130,8 +133,19 @@ def summarise(
             note = "the oracle used no less fuel than mpc-cv: there is no prediction benefit to capture"
     else:
         note = "needs valid runs of mpc-cv, mpc-levelk and mpc-oracle"
+
+    def share(a: str, b: str) -> float | None:
+        ok = all(n in summary and math.isfinite(summary[n]["fuel_l_per_100km"]) for n in (a, b))
+        if not ok or not summary[a]["fuel_corr_g_total"] > 0:
+            return None
+        return 100.0 * (1.0 - summary[b]["fuel_corr_g_total"] / summary[a]["fuel_corr_g_total"])
+
     return {
         "summary": summary,
+        "saving_split": {
+            "fuel_cost_pct": share("mpc-nofuel", "mpc-cv"),
+            "prediction_pct": share("mpc-cv", "mpc-levelk"),
+        },
         "prediction_benefit_captured": captured,
         "prediction_benefit_note": note,
         "fuel_scenarios": common,

@@ -105,6 +105,17 @@ def summary_table_markdown(doc: Mapping[str, Any]) -> str:
         if cap is not None
         else f"Prediction benefit captured: – ({note})"
     )
+    split = doc.get("saving_split") or {}
+    parts = [
+        f"{label} {signed(split[k], 1)} %"
+        for k, label in (
+            ("fuel_cost_pct", "the fuel cost (mpc-nofuel → mpc-cv)"),
+            ("prediction_pct", "the prediction (mpc-cv → mpc-levelk)"),
+        )
+        if split.get(k) is not None
+    ]
+    if parts:
+        line += "\nFuel saved by " + "; by ".join(parts) + " (KE-corrected, the same scenarios)"
     n = len(doc.get("fuel_scenarios", []))
     excluded = doc.get("excluded_scenarios", [])
     extra = f"Fuel figures over {n} scenario(s) valid for every controller"

@@ -155,3 +155,17 @@ def test_summary_without_oracle_benefit_says_why():
         doc["prediction_benefit_captured"] is None
         and "no prediction benefit" in doc["prediction_benefit_note"]
     )
+
+
+def test_the_summary_splits_the_saving_between_the_fuel_cost_and_the_prediction():
+    names = ["cth", "mpc-nofuel", "mpc-cv", "mpc-levelk", "mpc-oracle"]
+    fuel = {"cth": 330.0, "mpc-nofuel": 320.0, "mpc-cv": 300.0, "mpc-levelk": 297.0, "mpc-oracle": 290.0}
+    rows = [_row("a", c, fuel[c], 50.0) for c in names]
+    add_baseline_fields(rows, mass=25_104.0)
+    split = summarise(rows, names)["saving_split"]
+    assert split["fuel_cost_pct"] == pytest.approx(100.0 * (1.0 - 300.0 / 320.0))
+    assert split["prediction_pct"] == pytest.approx(100.0 * (1.0 - 297.0 / 300.0))
+    rest = [n for n in names if n != "mpc-nofuel"]
+    without = summarise([r for r in rows if r["controller"] != "mpc-nofuel"], rest)["saving_split"]
+    assert without["fuel_cost_pct"] is None
+    assert without["prediction_pct"] == pytest.approx(split["prediction_pct"])
