@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from scenarios.metrics import percentile
-from scenarios.simulator import SimOptions, run_scenario
+from scenarios.sim import SimOptions, run_scenario
 from scenarios.spec import EgoSpec, RandomTrafficSpec, RoadSpec, Scenario
 
 __all__ = ["bench_scenario", "bench_sim", "run"]

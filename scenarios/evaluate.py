@@ -63,7 +63,7 @@ from scenarios.campaign.table import CSV_COLUMNS, TIMING_FIELDS, write_csv
 from scenarios.controllers import parse_controllers
 from scenarios.metrics import BASELINE, SLOWER_FLAG_PCT, add_baseline_fields
 from scenarios.report import provenance, utc_now, write_report
-from scenarios.simulator import SimOptions
+from scenarios.sim import SimOptions
 from scenarios.spec import Scenario
 from scenarios.sumo import TRUCK_EMISSION_CLASS, require_sumo, sumo_versions
 from scenarios.sumo.suite import resolve_sumo_scenarios

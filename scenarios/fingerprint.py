@@ -122,7 +122,7 @@ def fingerprint_run(kind: str, index: int, controller: str, seconds: float | Non
     from scenarios.campaign import limit_threads
     from scenarios.controllers import ControllerSpec, build_controller
     from scenarios.default_model import default_model_path
-    from scenarios.simulator import run_scenario
+    from scenarios.sim import run_scenario
 
     limit_threads()
     if kind == "sumo":

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from scenarios.controllers import ControllerSpec
-from scenarios.simulator import SimOptions
+from scenarios.sim import SimOptions
 from scenarios.spec import Scenario, scenarios_to_toml
 from vehicle_models._version import __version__
 

@@ -19,7 +19,7 @@ import numpy as np
 from scenarios.campaign.plan import RunSpec, check_simulator
 from scenarios.campaign.table import CSV_COLUMNS
 from scenarios.controllers import ControllerSpec, build_controller
-from scenarios.simulator import run_scenario
+from scenarios.sim import run_scenario
 
 __all__ = [
     "SERIES_DECIMATION",
@@ -36,7 +36,7 @@ ControllerFactory = Callable[[ControllerSpec], Any]
 
 def simulator_runner(name: str) -> Callable[..., Any]:
     """The function that runs one scenario in simulator ``name``, with the signature of
-    :func:`scenarios.simulator.run_scenario` (``scenario, controller, *, seed, options`` → ``RunResult``).
+    :func:`scenarios.sim.run_scenario` (``scenario, controller, *, seed, options`` → ``RunResult``).
     ``"sumo"`` raises :class:`scenarios.sumo.SumoNotAvailable` (with the install command) when SUMO is
     missing."""
     if name == "project":
@@ -100,7 +100,7 @@ def execute_run(
     """Build the controller, run the scenario, return ``{"key", "digest", "row", "series", …}``.
 
     ``post`` (picklable, e.g. the stress sweep's extra metrics) maps the
-    :class:`~scenarios.simulator.RunResult` to extra row fields, computed where the run ran.
+    :class:`~scenarios.sim.RunResult` to extra row fields, computed where the run ran.
     Never raises: an exception (building the controller, inside the simulator, or in ``post``)
     becomes a row with ``status = "error"`` and the error text, so one failing run does not stop the
     others.

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from scenarios.simulator import controller_failed_itself
+from scenarios.sim import controller_failed_itself
 from scenarios.stress.criterion import NEAR_MISS_TTC
 
 __all__ = ["iso_metrics", "outcome", "stress_fields"]

@@ -28,7 +28,7 @@ from scenarios.campaign.store import atomic_json, prepare_runs_dir, split_finish
 from scenarios.campaign.table import write_csv
 from scenarios.controllers import CONTROLLER_NAMES
 from scenarios.report import provenance, utc_now
-from scenarios.simulator import SimOptions
+from scenarios.sim import SimOptions
 from scenarios.spec import write_scenarios
 from scenarios.stress.cases import KINDS, StressCase, draw_cases_parallel
 from scenarios.stress.criterion import Criterion

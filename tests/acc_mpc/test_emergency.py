@@ -10,7 +10,7 @@ import pytest
 from acc_mpc import make_controller
 from acc_mpc.config import MPCConfig
 from acc_mpc.mpc import emergency_decel
-from scenarios.simulator import run_scenario
+from scenarios.sim import run_scenario
 from scenarios.spec import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 from vehicle_models.scene import VehicleState
 

@@ -216,7 +216,7 @@ class _RecordingController:
 
 
 def test_suite_on_ramp_merge_is_predicted_before_the_ramp_cars_enter_the_truck_lane():
-    from scenarios.simulator import SimOptions, run_scenario
+    from scenarios.sim import SimOptions, run_scenario
     from scenarios.spec import default_suite, scenario_road
 
     sc = next(s for s in default_suite() if s.title == "on-ramp merge ahead of the truck")

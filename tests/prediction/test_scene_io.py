@@ -17,7 +17,7 @@ from prediction.data.scene_io import (
 from scenarios.cli import main
 from vehicle_models.scene import Exit, Road, Scene, VehicleState
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def doc(**overrides):

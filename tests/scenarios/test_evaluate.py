@@ -11,7 +11,7 @@ from support.sim_support import make_test_controller
 
 from scenarios.campaign import TIMING_FIELDS, plan_runs, read_rows
 from scenarios.evaluate import evaluate
-from scenarios.simulator import SimOptions
+from scenarios.sim import SimOptions
 from scenarios.spec import EgoSpec, EventSpec, RoadSpec, Scenario, VehicleSpec
 
 CONTROLLERS = ["cth", "mpc-cv", "mpc-levelk", "mpc-oracle"]

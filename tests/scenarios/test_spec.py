@@ -59,3 +59,17 @@ def test_spec_imports_no_behaviour_module():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
+
+
+@pytest.mark.parametrize(
+    "old,new", [("scenarios.sumo_suite", "scenarios.sumo.suite"), ("scenarios.sumo_report", None)]
+)
+def test_the_moved_sumo_modules_warn_and_re_export(old, new):
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match=f"{old} is deprecated"):
+        module = importlib.import_module(old)
+    if new is not None:
+        target = importlib.import_module(new)
+        for name in target.__all__:
+            assert getattr(module, name) is getattr(target, name), name
+    sys.modules.pop(old, None)

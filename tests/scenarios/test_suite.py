@@ -8,7 +8,7 @@ from importlib import resources
 import pytest
 from support.sim_support import IDMTestController
 
-from scenarios.simulator import SimOptions, run_scenario
+from scenarios.sim import SimOptions, run_scenario
 from scenarios.spec import default_suite, load_scenarios, parse_scenarios, scenarios_to_toml, write_scenarios
 from vehicle_models.config import ConfigError
 
