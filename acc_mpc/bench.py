@@ -42,6 +42,7 @@ from acc_mpc.harness import (
     standard_scenarios,
 )
 from acc_mpc.mpc import LongitudinalMPC, PlanRequest, PredictiveMPC
+from vehicle_models.maneuvers.laws import quintic_s
 from vehicle_models.roles import (
     Hypothesis,
     ScenePrediction,
@@ -106,7 +107,7 @@ class BenchPredictor:
         x = veh.x + veh.v * dt
         target = scene.ego.lane
         tau = np.clip((dt - delay) / 4.5, 0.0, 1.0)
-        prof = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        prof = quintic_s(tau)
         y = veh.y + (float(road.lane_center(target)) - veh.y) * prof
         lane = np.clip(road.lane_of(y), 0, road.n_lanes - 1)
         traj = Trajectory(t, x, y, np.full(t.size, veh.v), lane)

@@ -75,6 +75,7 @@ import numpy as np
 
 from vehicle_models.compiled import njit
 from vehicle_models.config import require
+from vehicle_models.maneuvers.laws import quintic_s
 from vehicle_models.scene import Road
 
 __all__ = [
@@ -159,7 +160,7 @@ def leave_times(width: np.ndarray, lane_width: float, lane_change_duration: floa
     hi = np.ones_like(frac)
     for _ in range(40):  # bisection on the monotone profile
         mid = 0.5 * (lo + hi)
-        s = mid**3 * (10.0 - 15.0 * mid + 6.0 * mid * mid)
+        s = quintic_s(mid)
         lo = np.where(s < frac, mid, lo)
         hi = np.where(s < frac, hi, mid)
     return lane_change_duration * 0.5 * (lo + hi)

@@ -18,7 +18,7 @@ __all__ = ["idm", "step_kernel"]
 
 from vehicle_models.compiled import njit
 from vehicle_models.maneuvers import laws
-from vehicle_models.maneuvers.laws import car_following_accel_jit, quintic_ds_jit, quintic_s_jit
+from vehicle_models.maneuvers.laws import car_following_accel_jit, lane_change_vy_jit, lane_change_y_jit
 
 
 @njit(cache=True, nogil=True)
@@ -243,10 +243,8 @@ def step_kernel(
             tau = (t + dt - lc_t0[i]) / lc_T[i]
             if tau >= 1.0:
                 tau = 1.0
-            s = quintic_s_jit(tau)
-            ds = quintic_ds_jit(tau)
-            y[i] = lc_y0[i] + (lc_y1[i] - lc_y0[i]) * s
-            vy[i] = (lc_y1[i] - lc_y0[i]) * ds / lc_T[i]
+            y[i] = lane_change_y_jit(lc_y0[i], lc_y1[i], tau)
+            vy[i] = lane_change_vy_jit(lc_y0[i], lc_y1[i], tau, 1.0 / lc_T[i])
             if tau >= 1.0:
                 lc_active[i] = False
                 vy[i] = 0.0

@@ -20,7 +20,12 @@ from numpy.typing import ArrayLike
 import vehicle_models.maneuvers.laws as laws_module
 from vehicle_models.compiled import jit
 from vehicle_models.config import require
-from vehicle_models.maneuvers.laws import lane_change_y_jit, quintic_progress
+from vehicle_models.maneuvers.laws import (
+    lane_change_vy_jit,
+    lane_change_y_jit,
+    quintic_ds_jit,
+    quintic_progress,
+)
 from vehicle_models.scene import Road
 
 __all__ = ["LaneChangeState", "chain_lane_change", "infer_lane_change", "lane_change_kernel"]
@@ -124,17 +129,13 @@ def chain_lane_change(t, t0, y0, y1, T, extra, t_lc):  # pragma: no cover - comp
         tau = 0.0
     elif tau > 1.0:
         tau = 1.0
-    t2 = tau * tau
     span = y1 - y0
     y_now = lane_change_y_jit(y0, y1, tau)
-    # this lateral-speed form differs in rounding from lane_change_vy (``·(1 − τ)²/T``, not
-    # ``·(1 − τ)·(1 − τ)·(1/T)``): kept as it is, so that the numbers do not change
-    vy_now = span * 30.0 * t2 * (1.0 - tau) ** 2 / T
+    vy_now = lane_change_vy_jit(y0, y1, tau, 1.0 / T)
     new_span = span + extra
     frac = (y_now - y0) / new_span  # in [0, 1): the new target is farther in the same direction
     tau_n = quintic_progress(frac)
-    # ``30·τ·τ·(1 − τ)²``: rounds differently from quintic_ds's ``30·(τ·τ)·(1 − τ)²``, kept as it is
-    ds = 30.0 * tau_n * tau_n * (1.0 - tau_n) ** 2
+    ds = quintic_ds_jit(tau_n)
     T_new = 2.0 * t_lc
     if abs(vy_now) > 1e-9:
         T_new = new_span * ds / vy_now

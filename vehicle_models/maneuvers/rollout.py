@@ -307,8 +307,7 @@ def rollout_kernel(
             lc_y0[c] = lc_from[c]
             lc_y1[c] = lc_to[c]
             ref_lane[c] = int(np.floor(lc_to[c] / width))
-            # ``30·τ·τ·(1 − τ)²/T``: rounds differently from lane_change_vy, kept as it is
-            vys[c, 0] = (lc_to[c] - lc_from[c]) * 30.0 * tau0 * tau0 * (1.0 - tau0) ** 2 / t_lc
+            vys[c, 0] = lane_change_vy_jit(lc_from[c], lc_to[c], tau0, 1.0 / t_lc)
     n_o = o_x.shape[0]
     n_dec = dec.shape[1]
     # decision index and "a decision interval starts here" per step, computed once (integer division
