@@ -18,7 +18,12 @@ __all__ = ["idm", "step_kernel"]
 
 from vehicle_models.compiled import njit
 from vehicle_models.maneuvers import laws
-from vehicle_models.maneuvers.laws import car_following_accel_jit, lane_change_vy_jit, lane_change_y_jit
+from vehicle_models.maneuvers.laws import (
+    car_following_accel_jit,
+    lane_change_vy_jit,
+    lane_change_y_jit,
+    maneuver_accel_jit,
+)
 
 
 @njit(cache=True, nogil=True)
@@ -140,14 +145,7 @@ def step_kernel(
                 a_cf = car_following_accel_jit(g, v[i], vl, c1, c2, c_d, c_p)
                 if a_cf < am:
                     am = a_cf
-            if maneuver[i] == 1:
-                am += acc_shift
-            elif maneuver[i] == 2:
-                am -= dec_shift
-            if am > cf_amax:
-                am = cf_amax
-            elif am < -cf_bmax:
-                am = -cf_bmax
+            am = maneuver_accel_jit(am, maneuver[i], acc_shift, dec_shift, cf_amax, cf_bmax)
             if ai < -bcomf[i] and ai < am:
                 am = ai  # every human avoids rear-ending: brake as IDM would in an emergency
             acc[i] = am

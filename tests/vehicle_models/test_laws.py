@@ -6,6 +6,7 @@ import importlib
 
 import casadi as ca
 import numpy as np
+import pytest
 
 from vehicle_models import compiled
 from vehicle_models.maneuvers import CarFollowingParams, KernelModelArgs, ManeuverParams, laws
@@ -108,3 +109,20 @@ def test_source_tag_follows_the_sources(tmp_path, monkeypatch):
     (pkg / "a.py").write_text("X = 2\n")
     assert compiled.source_tag(mod) != before
     assert len(before) == 12
+
+
+def test_maneuver_accel_shifts_by_maneuver_and_clips_compiled_as_plain():
+    from vehicle_models.maneuvers.laws import maneuver_accel, maneuver_accel_jit
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a, sa, sd = rng.normal(0.0, 2.0), rng.uniform(0, 1), rng.uniform(0, 1)
+        code = int(rng.integers(0, 5))
+        assert maneuver_accel_jit(a, code, sa, sd, 1.5, 4.0) == maneuver_accel(a, code, sa, sd, 1.5, 4.0)
+    assert maneuver_accel(0.2, 1, 0.5, 0.7, 1.5, 4.0) == pytest.approx(0.7)  # accelerate adds its shift
+    assert maneuver_accel(0.2, 2, 0.5, 0.7, 1.5, 4.0) == pytest.approx(-0.5)  # decelerate takes its off
+    assert maneuver_accel(0.2, 0, 0.5, 0.7, 1.5, 4.0) == 0.2  # keep and lane changes: unchanged
+    assert (
+        maneuver_accel(3.0, 1, 0.5, 0.7, 1.5, 4.0) == 1.5
+        and maneuver_accel(-9.0, 2, 0.5, 0.7, 1.5, 4.0) == -4.0
+    )

@@ -46,6 +46,8 @@ __all__ = [
     "lane_change_vy_jit",
     "lane_change_y",
     "lane_change_y_jit",
+    "maneuver_accel",
+    "maneuver_accel_jit",
     "quintic_ds",
     "quintic_ds_jit",
     "quintic_profile",
@@ -82,6 +84,21 @@ def car_following_acceleration(gap: ArrayLike, v: ArrayLike, v_leader: ArrayLike
     return car_following_accel(gap, v, v_leader, params.c1, params.c2, params.c_d, params.c_p)
 
 
+def maneuver_accel(a, code, accel_shift, decel_shift, a_max, b_max):
+    """The maneuver's acceleration (m/s²) from the car-following/free-road one ``a``: ``accelerate``
+    (code 1) adds ``accel_shift``, ``decelerate`` (code 2) takes ``decel_shift`` off, then clipped to
+    ``[−b_max, a_max]`` (scalars: the compiled kernels' form)."""
+    if code == 1:
+        a += accel_shift
+    elif code == 2:
+        a -= decel_shift
+    if a > a_max:
+        a = a_max
+    elif a < -b_max:
+        a = -b_max
+    return a
+
+
 # --- the quintic lane-change profile ------------------------------------------------------------------
 def quintic_s(tau):
     """The minimum-jerk profile ``s(τ) = 10τ³ − 15τ⁴ + 6τ⁵`` (τ in [0, 1], not clipped here)."""
@@ -116,6 +133,7 @@ def quintic_profile(tau: ArrayLike):
     return quintic_s(tau), quintic_ds(tau)
 
 
+maneuver_accel_jit = jit(maneuver_accel)
 reference_gap_jit = jit(reference_gap)
 car_following_accel_jit = jit(car_following_accel)
 quintic_s_jit = jit(quintic_s)

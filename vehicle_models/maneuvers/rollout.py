@@ -27,7 +27,12 @@ import vehicle_models.maneuvers.lane_change as lane_change_module
 import vehicle_models.maneuvers.laws as laws_module
 from vehicle_models.compiled import jit
 from vehicle_models.maneuvers.lane_change import LaneChangeState, chain_lane_change
-from vehicle_models.maneuvers.laws import car_following_accel_jit, lane_change_vy_jit, lane_change_y_jit
+from vehicle_models.maneuvers.laws import (
+    car_following_accel_jit,
+    lane_change_vy_jit,
+    lane_change_y_jit,
+    maneuver_accel_jit,
+)
 from vehicle_models.maneuvers.params import CarFollowingParams, KernelModelArgs, ManeuverParams
 from vehicle_models.scene import Road
 
@@ -442,14 +447,7 @@ def rollout_kernel(
                             a = a_cf
                     if a_w0 > 0.0:
                         a = wk[k] * a_init[c] + (1.0 - wk[k]) * a
-                    if code == 1:
-                        a += acc_shift
-                    elif code == 2:
-                        a -= dec_shift
-                    if a > a_max:
-                        a = a_max
-                    elif a < -b_max:
-                        a = -b_max
+                    a = maneuver_accel_jit(a, code, acc_shift, dec_shift, a_max, b_max)
                     v_new = vc + a * dt
                     if v_new < 0.0:
                         v_new = 0.0  # vehicles do not reverse
@@ -552,14 +550,7 @@ def _independent(
                     a = a_cf
             if blend:
                 a = wk[k] * ai0 + (1.0 - wk[k]) * a
-            if code == 1:
-                a += acc_shift
-            elif code == 2:
-                a -= dec_shift
-            if a > a_max:
-                a = a_max
-            elif a < -b_max:
-                a = -b_max
+            a = maneuver_accel_jit(a, code, acc_shift, dec_shift, a_max, b_max)
             v_new = vc + a * dt
             if v_new < 0.0:
                 v_new = 0.0  # vehicles do not reverse
