@@ -49,10 +49,8 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from scenarios.spec import Scenario, check_unique_titles, parse_scenarios
-from scenarios.sumo.demand import Demand as _Demand
-from scenarios.sumo.demand import format_number as _fmt
-from scenarios.sumo.demand import truck_vtype as _truck_vtype
-from scenarios.sumo.network import write_xml as _write_xml
+from scenarios.sumo.demand import Demand, format_number, truck_vtype
+from scenarios.sumo.network import write_xml
 from vehicle_models.config import ConfigError, dataclass_from_mapping, load_toml, require
 
 __all__ = [
@@ -240,11 +238,11 @@ def resolve_sumo_scenarios(
 def write_native_demand(scenario, demand: SumoDemand, seed, network, folder: Path, options, sumo_options):
     """The routes file of a native scenario: the truck's vType, the vTypeDistribution, the flows.
 
-    Returns the :class:`scenarios.sumo._Demand` the co-simulation loop uses.
+    Returns the :class:`scenarios.sumo.demand.Demand` the co-simulation loop uses.
     """
     rng = np.random.default_rng([int(seed), int(scenario.seed), 0x5C])
     root = ET.Element("routes")
-    _truck_vtype(root, options, sumo_options)
+    truck_vtype(root, options, sumo_options)
     dist = ET.SubElement(root, "vTypeDistribution", id="traffic")
     lane_w = scenario.road.lane_width
     mean, dev = demand.speed_factor
@@ -261,21 +259,21 @@ def write_native_demand(scenario, demand: SumoDemand, seed, network, folder: Pat
             "vClass": "truck" if is_truck else "passenger",
             "carFollowModel": "Krauss",
             "laneChangeModel": "LC2013",
-            "length": "16.5" if is_truck else _fmt(draw((4.2, 4.9))),
+            "length": "16.5" if is_truck else format_number(draw((4.2, 4.9))),
             "width": "2.6" if is_truck else "1.8",
             "minGap": "2.5",
-            "accel": _fmt(accel),
-            "decel": _fmt(draw(demand.decel)),
+            "accel": format_number(accel),
+            "decel": format_number(draw(demand.decel)),
             "emergencyDecel": "8",
-            "sigma": _fmt(draw(demand.sigma)),
-            "tau": _fmt(draw(demand.tau)),
+            "sigma": format_number(draw(demand.sigma)),
+            "tau": format_number(draw(demand.tau)),
             "speedFactor": f"normc({mean:.4g},{dev:.4g},0.6,1.4)",
-            "maxSpeed": _fmt(demand.truck_max_speed) if is_truck else "55",
-            "lcAssertive": _fmt(draw(demand.lc_assertive)),
-            "lcCooperative": _fmt(draw(demand.lc_cooperative)),
-            "lcSpeedGain": _fmt(draw(demand.lc_speed_gain)),
-            "maxSpeedLat": _fmt(lane_w / draw(demand.lc_duration)),
-            "probability": _fmt(1.0 / demand.n_types),
+            "maxSpeed": format_number(demand.truck_max_speed) if is_truck else "55",
+            "lcAssertive": format_number(draw(demand.lc_assertive)),
+            "lcCooperative": format_number(draw(demand.lc_cooperative)),
+            "lcSpeedGain": format_number(draw(demand.lc_speed_gain)),
+            "maxSpeedLat": format_number(lane_w / draw(demand.lc_duration)),
+            "probability": format_number(1.0 / demand.n_types),
         }
         ET.SubElement(dist, "vType", attrib=attrs)
     first = network.edges[0]
@@ -294,12 +292,12 @@ def write_native_demand(scenario, demand: SumoDemand, seed, network, folder: Pat
             type="traffic",
             route="all",
             begin="0",
-            end=_fmt(end),
-            vehsPerHour=_fmt(per_hour),
+            end=format_number(end),
+            vehsPerHour=format_number(per_hour),
             departLane=str(network.frame.sumo_index(first, lane)),
             departSpeed="max",
             departPos="base",
         )
     path = folder / "road.rou.xml"
-    _write_xml(root, path)
-    return _Demand(routes_file=path, native=True)
+    write_xml(root, path)
+    return Demand(routes_file=path, native=True)
