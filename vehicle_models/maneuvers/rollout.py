@@ -229,6 +229,24 @@ def rollout(
     return RolloutResult(t=np.arange(n_steps + 1) * dt, x=xs, y=ys, v=vs, a=acc, vy=vys, lane=lanes)
 
 
+@jit
+def track_leader(o_x, o_lane, o_v, o_len, excl, c, k, lane, xc, vc):  # pragma: no cover - compiled
+    """The nearest fixed track ahead of candidate ``c`` in ``lane`` at step ``k`` (front bumper ``xc``):
+    ``(gap m, its speed m/s)``, ``(inf, vc)`` when none; tracks ``excl[c]`` marks are skipped."""
+    gap = np.inf
+    v_lead = vc
+    for m in range(o_x.shape[0]):
+        if excl[c, m] or o_lane[m, k] != lane:
+            continue
+        ox = o_x[m, k]
+        if ox > xc:
+            g = ox - o_len[m] - xc
+            if g < gap:
+                gap = g
+                v_lead = o_v[m, k]
+    return gap, v_lead
+
+
 @jit(depends=(laws_module, lane_change_module))
 def rollout_kernel(
     x0,
@@ -313,7 +331,6 @@ def rollout_kernel(
             lc_y1[c] = lc_to[c]
             ref_lane[c] = int(np.floor(lc_to[c] / width))
             vys[c, 0] = lane_change_vy_jit(lc_from[c], lc_to[c], tau0, 1.0 / t_lc)
-    n_o = o_x.shape[0]
     n_dec = dec.shape[1]
     # decision index and "a decision interval starts here" per step, computed once (integer division
     # by a run-time value in the inner loop costs more than the dynamics)
@@ -419,17 +436,7 @@ def rollout_kernel(
                         ref_lane[c] = cur_lane
                     rl = ref_lane[c]
                     # nearest leader in the reference lane: fixed tracks, then (joint) other candidates
-                    gap = np.inf
-                    v_lead = vc
-                    for m in range(n_o):
-                        if excl[c, m] or o_lane[m, k] != rl:
-                            continue
-                        ox = o_x[m, k]
-                        if ox > xc:
-                            g = ox - o_len[m] - xc
-                            if g < gap:
-                                gap = g
-                                v_lead = o_v[m, k]
+                    gap, v_lead = track_leader(o_x, o_lane, o_v, o_len, excl, c, k, rl, xc, vc)
                     if joint:
                         for j in range(n_c):
                             if j == c or lanes[j, k] != rl:
@@ -485,7 +492,6 @@ def _independent(
     the two paths agree); candidates that share a prefix copy it from their parent (simulated first).
     """
     n_c = xs.shape[0]
-    n_o = o_x.shape[0]
     for ii in range(n_c):
         c = order[ii]
         s_c = 0 if ii < n_first else min(start[c], n_steps)
@@ -532,17 +538,7 @@ def _independent(
                     rl += d
             if not ch:
                 rl = cur_lane
-            gap = np.inf
-            v_lead = vc
-            for m in range(n_o):
-                if excl[c, m] or o_lane[m, k] != rl:
-                    continue
-                ox = o_x[m, k]
-                if ox > xc:
-                    g = ox - o_len[m] - xc
-                    if g < gap:
-                        gap = g
-                        v_lead = o_v[m, k]
+            gap, v_lead = track_leader(o_x, o_lane, o_v, o_len, excl, c, k, rl, xc, vc)
             a = k_v * (vd - vc)
             if gap < rng:
                 a_cf = car_following_accel_jit(gap, vc, v_lead, c1, c2, c_d, c_p)
